@@ -1,0 +1,34 @@
+"""Install robbit_analysis: executables go to lib/robbit_analysis/ where `ros2 run` finds them."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'robbit_analysis'
+
+# Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
+# as hyphens), the console script of the activated environment (DESIGN.md §6).
+EXECUTABLES = {
+}
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='Robbit maintainers',
+    maintainer_email='robbit-maintainers@example.org',
+    description='Robbit analysis: bag analysis (speed, impulse per distance, gait, cube comparison, plots), bag replay, online gait metrics, the return map, fixed points, stability and parameter sweeps.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()]
+        + [f'robbit-{name.replace("_", "-")} = {target}' for name, target in EXECUTABLES.items()],
+    },
+)
