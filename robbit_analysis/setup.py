@@ -8,8 +8,7 @@ package_name = 'robbit_analysis'
 
 # Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
 # as hyphens), the console script of the activated environment (DESIGN.md §6).
-EXECUTABLES = {
-}
+EXECUTABLES = {}
 
 setup(
     name=package_name,
@@ -25,7 +24,7 @@ setup(
     zip_safe=True,
     maintainer='Robbit maintainers',
     maintainer_email='robbit-maintainers@example.org',
-    description='Robbit analysis: bag analysis (speed, impulse per distance, gait, cube comparison, plots), bag replay, online gait metrics, the return map, fixed points, stability and parameter sweeps.',
+    description='Robbit analysis: bags, replay, gait metrics, return map, fixed points, sweeps.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()]

@@ -8,8 +8,7 @@ package_name = 'robbit_bringup'
 
 # Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
 # as hyphens), the console script of the activated environment (DESIGN.md §6).
-EXECUTABLES = {
-}
+EXECUTABLES = {}
 
 setup(
     name=package_name,
@@ -25,7 +24,7 @@ setup(
     zip_safe=True,
     maintainer='Robbit maintainers',
     maintainer_email='robbit-maintainers@example.org',
-    description='Robbit bringup: one YAML for every node, the stack launcher, the launch file for native ROS 2, and the rosbag2-compatible MCAP recorder.',
+    description='Robbit bringup: one YAML, the stack launcher, launch file, MCAP recorder.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()]

@@ -8,8 +8,7 @@ package_name = 'robbit_control'
 
 # Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
 # as hyphens), the console script of the activated environment (DESIGN.md §6).
-EXECUTABLES = {
-}
+EXECUTABLES = {}
 
 setup(
     name=package_name,
@@ -25,7 +24,7 @@ setup(
     zip_safe=True,
     maintainer='Robbit maintainers',
     maintainer_email='robbit-maintainers@example.org',
-    description='Robbit drivers: the motor-torque driver (EPOS2 current mode) and the servo-brake trigger running the momentum-stored-impulse cycle.',
+    description='Robbit drivers: motor-torque driver and servo-brake trigger (MSI cycle).',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()]

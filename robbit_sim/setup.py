@@ -8,8 +8,7 @@ package_name = 'robbit_sim'
 
 # Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
 # as hyphens), the console script of the activated environment (DESIGN.md §6).
-EXECUTABLES = {
-}
+EXECUTABLES = {}
 
 setup(
     name=package_name,
@@ -25,7 +24,7 @@ setup(
     zip_safe=True,
     maintainer='Robbit maintainers',
     maintainer_email='robbit-maintainers@example.org',
-    description='Physics simulation of Robbit (off-centred disc with flywheel and servo brake), the sim node that stands in for the hardware, the motion-capture pose source and serial device emulators.',
+    description='Robbit physics simulation, sim node, mocap source and device emulators.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()]

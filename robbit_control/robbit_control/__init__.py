@@ -1,1 +1,3 @@
-"""Robbit drivers: the motor-torque driver (EPOS2 current mode) and the servo-brake trigger running the momentum-stored-impulse cycle."""
+"""Robbit drivers: the motor-torque driver (EPOS2 current mode) and the servo-brake trigger
+running the momentum-stored-impulse cycle.
+"""
