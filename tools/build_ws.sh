@@ -18,6 +18,9 @@ command -v "$cxx" >/dev/null 2>&1 || die "no C++ compiler ('$cxx') on PATH: inst
 export PATH="$venv/bin:$PATH" CMAKE_PREFIX_PATH="$venv" AMENT_PREFIX_PATH="$venv"
 export VIRTUAL_ENV="$venv" PYTHONDONTWRITEBYTECODE=1
 cd "$ws"
+# One build at a time (several shells may run make setup at once).
+exec 9>"$ws/.build.lock"
+flock 9
 echo "build: colcon build in $ws"
 if ! colcon build --symlink-install --event-handlers console_direct- summary+ \
     --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$venv/bin/python" \
