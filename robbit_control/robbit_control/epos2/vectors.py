@@ -58,8 +58,9 @@ ANSWERS = (
 # V2 (USB) ReadObject 0x6041, node 1: DLE STX OpCode Len(words) data CRC.
 V2_READ_STATUSWORD = bytes.fromhex('90 02 10 02 41 60 00 01 64 CF')
 
-# maxon EPOS4 Communication Guide examples (V2 header word, research §1.4): words -> CRC.
+# maxon EPOS4 Communication Guide examples (V2 header word, research §1.4): the frame words
+# (header and data, without the appended zero word) -> CRC.
 EPOS4_GUIDE_CRCS = (
-    ((0x0260, 0xB001, 0x0030, 0x0000), 0x622E),
+    ((0x0260, 0xB001, 0x0030), 0x622E),
     ((0x0400, 0x0000, 0x0000, 0x9001, 0x0000), 0x5C9A),
 )
