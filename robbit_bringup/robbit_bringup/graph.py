@@ -1,0 +1,160 @@
+"""The Robbit node graph (DESIGN.md §3) as data, shared by `stack` and the launch file.
+
+Each node is a separate process started from its installed executable, in the /robbit
+namespace, with the one parameter file and `use_sim_time` (all but the sim, which is the
+/clock). `publishes`/`subscribes` list the topics each node must have matched before a run
+starts: `stack` waits for exactly these counts instead of sleeping.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+import os
+
+NAMESPACE = '/robbit'
+
+# Topics of the stack, relative to the namespace (absolute ones start with '/').
+RECORDED_TOPICS = (
+    '/clock',
+    'sim/state',
+    'hw/motor/feedback',
+    'hw/motor/command',
+    'hw/servo/command',
+    'encoder',
+    'motor/torque_setpoint',
+    'motor/state',
+    'brake/command',
+    'brake/events',
+    'mocap/pose',
+)
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of the graph: where its executable is and what it must be connected to."""
+
+    name: str
+    package: str
+    executable: str
+    publishes: tuple[str, ...] = ()
+    subscribes: tuple[str, ...] = ()
+    use_sim_time: bool = True
+    parameters: tuple[tuple[str, object], ...] = ()  # per-run overrides on top of the YAML
+
+
+def sim_graph(record: bool = True, hardware: str = 'sim', ports: dict | None = None):
+    """The nodes of a simulated run, in start order (the sim, the clock source, last).
+
+    hardware: 'sim' — drivers and sim talk over the hw/* topics; 'emulated' — the drivers use
+    their serial transports against device emulators on pseudo-terminals, which bridge to the
+    sim's hw/* topics. `ports` maps 'epos2'/'servo' to the device paths for 'emulated'.
+    """
+    if hardware not in ('sim', 'emulated'):
+        raise ValueError(
+            f"hardware must be 'sim' or 'emulated' for a simulated run, not {hardware!r}"
+        )
+    nodes = []
+    if record:
+        nodes.append(NodeSpec('recorder', 'robbit_bringup', 'recorder', (), RECORDED_TOPICS))
+    if hardware == 'sim':
+        motor = NodeSpec(
+            'motor_driver',
+            'robbit_control',
+            'motor_driver',
+            ('encoder', 'motor/state', 'hw/motor/command'),
+            ('motor/torque_setpoint', 'hw/motor/feedback'),
+        )
+        brake = NodeSpec(
+            'brake_trigger',
+            'robbit_control',
+            'brake_trigger',
+            ('motor/torque_setpoint', 'brake/command', 'brake/events', 'hw/servo/command'),
+            ('encoder',),
+        )
+        nodes += [motor, brake]
+    else:
+        ports = ports or {}
+        nodes += [
+            NodeSpec(
+                'epos2_emulator',
+                'robbit_sim',
+                'epos2_emulator',
+                ('hw/motor/command',),
+                ('hw/motor/feedback',),
+                parameters=(('link_path', ports['epos2']),),
+            ),
+            NodeSpec(
+                'servo_emulator',
+                'robbit_sim',
+                'servo_emulator',
+                ('hw/servo/command',),
+                (),
+                parameters=(('link_path', ports['servo']),),
+            ),
+            NodeSpec(
+                'motor_driver',
+                'robbit_control',
+                'motor_driver',
+                ('encoder', 'motor/state'),
+                ('motor/torque_setpoint',),
+                parameters=(('transport', 'epos2'), ('port', ports['epos2'])),
+            ),
+            NodeSpec(
+                'brake_trigger',
+                'robbit_control',
+                'brake_trigger',
+                ('motor/torque_setpoint', 'brake/command', 'brake/events'),
+                ('encoder',),
+                parameters=(('servo_link', 'serial'), ('servo_port', ports['servo'])),
+            ),
+        ]
+    nodes.append(
+        NodeSpec('mocap_node', 'robbit_sim', 'mocap_node', ('mocap/pose',), ('sim/state',))
+    )
+    subscribes = ('hw/motor/command', 'hw/servo/command')
+    nodes.append(
+        NodeSpec(
+            'sim_node',
+            'robbit_sim',
+            'sim_node',
+            ('/clock', 'hw/motor/feedback', 'sim/state'),
+            subscribes,
+            use_sim_time=False,
+        )
+    )
+    return nodes
+
+
+def expected_endpoints(nodes) -> tuple[Counter, Counter]:
+    """(publishers per fully qualified topic, subscribers per fully qualified topic)."""
+    publishers, subscribers = Counter(), Counter()
+    for node in nodes:
+        for topic in node.publishes:
+            publishers[qualify(topic)] += 1
+        for topic in node.subscribes:
+            subscribers[qualify(topic)] += 1
+    return publishers, subscribers
+
+
+def qualify(topic: str) -> str:
+    return topic if topic.startswith('/') else f'{NAMESPACE}/{topic}'
+
+
+def ros_arguments(node: NodeSpec, params_file: str | None, overrides=()) -> list[str]:
+    """The `--ros-args` part of a node's command line."""
+    args = ['--ros-args', '-r', f'__ns:={NAMESPACE}', '-r', f'__node:={node.name}']
+    if params_file:
+        args += ['--params-file', os.fspath(params_file)]
+    args += ['-p', f'use_sim_time:={"true" if node.use_sim_time else "false"}']
+    for key, value in (*node.parameters, *overrides):
+        args += ['-p', f'{key}:={format_parameter(value)}']
+    return args
+
+
+def format_parameter(value) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(format_parameter(v) for v in value) + ']'
+    return str(value)
