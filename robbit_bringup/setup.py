@@ -8,7 +8,10 @@ package_name = 'robbit_bringup'
 
 # Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
 # as hyphens), the console script of the activated environment (DESIGN.md §6).
-EXECUTABLES = {}
+EXECUTABLES = {
+    'stack': 'robbit_bringup.stack:main',
+    'demo': 'robbit_bringup.demo:main',
+}
 
 setup(
     name=package_name,

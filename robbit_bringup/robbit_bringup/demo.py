@@ -1,0 +1,59 @@
+"""`ros2 run robbit_bringup demo` (and `make demo`): one simulated run, recorded and analysed.
+
+Runs the stack for --duration seconds of sim time in realtime pacing, recording
+runs/<name>.mcap, then analyses the bag into reports/<name>/ (report.json, report.csv and the
+plots) and says where everything is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import subprocess
+import sys
+
+from robbit_bringup import stack
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog='demo', description=__doc__.splitlines()[0])
+    parser.add_argument('--duration', type=float, default=20.0, help='sim time [s]')
+    parser.add_argument('--name', default='demo', help='run name: runs/<name>.mcap')
+    parser.add_argument('--runs-dir', type=pathlib.Path, default=pathlib.Path('runs'))
+    parser.add_argument('--reports-dir', type=pathlib.Path, default=pathlib.Path('reports'))
+    parser.add_argument('--pacing', default='realtime', choices=('realtime', 'max', 'lockstep'))
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+
+    bag = args.runs_dir / f'{args.name}.mcap'
+    code = stack.main(
+        [
+            '--duration', str(args.duration),
+            '--pacing', args.pacing,
+            '--name', args.name,
+            '--runs-dir', str(args.runs_dir),
+            '--record', str(bag),
+        ]
+    )  # fmt: skip
+    if code != 0:
+        print(
+            f'demo: the stack run failed (exit code {code}); see {args.runs_dir}/{args.name}.logs'
+        )
+        return code
+    out = args.reports_dir / args.name
+    try:
+        analyze = stack.resolve_executable('robbit_analysis', 'analyze')
+    except stack.StackError as exc:
+        print(f'demo: {exc}')
+        return 1
+    result = subprocess.run([str(analyze), str(bag), '--out', str(out)], check=False)
+    if result.returncode != 0:
+        print(f'demo: analysis of {bag} failed (exit code {result.returncode})')
+        return result.returncode
+    print(f'demo: bag    {bag}')
+    print(f'demo: report {out / "report.json"} (and report.csv)')
+    print(f'demo: plots  {", ".join(str(p) for p in sorted(out.glob("*.png")))}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
