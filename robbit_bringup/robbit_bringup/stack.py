@@ -73,6 +73,7 @@ class Child:
         )
         self._thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
         self._thread.start()
+        print(f'stack: started {spec.name} (pid {self.proc.pid})', flush=True)
 
     def _pump(self, echo: bool):
         with open(self.log_path, 'wb') as log:

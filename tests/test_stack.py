@@ -1,0 +1,76 @@
+"""The whole simulated robot started by `ros2 run robbit_bringup stack`, as a user would."""
+
+import json
+import os
+import re
+import subprocess
+
+import pytest
+
+from robbit_testing import resolve_executable
+
+pytestmark = pytest.mark.ros
+
+
+def run_stack(tmp_path, *args, name='run', timeout=300):
+    summary = tmp_path / f'{name}.json'
+    cmd = [
+        str(resolve_executable('robbit_bringup', 'stack')),
+        '--runs-dir', str(tmp_path),
+        '--name', name,
+        '--summary-json', str(summary),
+        *args,
+    ]  # fmt: skip
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    pids = [int(p) for p in re.findall(r'started \w+ \(pid (\d+)\)', out.stdout)]
+    return out, (json.loads(summary.read_text()) if summary.exists() else None), pids
+
+
+def brake_events(bag):
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        connections = [c for c in reader.connections if c.topic == '/robbit/brake/events']
+        return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections)]
+
+
+def assert_no_child_left(pids):
+    assert pids, 'the stack reported no child pids'
+    for pid in pids:
+        alive = os.path.exists(f'/proc/{pid}')
+        if alive:
+            with open(f'/proc/{pid}/stat') as f:
+                alive = f.read().split()[2] != 'Z'
+        assert not alive, f'child pid {pid} is still running after the stack exited'
+
+
+def test_full_stack_hops_forward_for_10_s(tmp_path):
+    out, summary, pids = run_stack(tmp_path, '--duration', '10', '--pacing', 'max')
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    assert 'exited early' not in out.stdout
+    assert_no_child_left(pids)
+    assert summary['sim_time'] >= 10.0
+    assert summary['hops'] >= 5, summary
+    assert summary['distance'] > 0.2, summary
+    events = brake_events(tmp_path / 'run.mcap')
+    assert len(events) == summary['hops']
+    limit = 0.059  # robbit.yaml's brake_trigger impulse_limit
+    assert all(e.impulse >= limit for e in events), [e.impulse for e in events]
+
+
+def test_lockstep_runs_give_identical_brake_times(tmp_path):
+    times = []
+    for name in ('a', 'b'):
+        out, _, _ = run_stack(tmp_path, '--duration', '5', '--pacing', 'lockstep', name=name)
+        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+        events = brake_events(tmp_path / f'{name}.mcap')
+        times.append([(e.header.stamp.sec, e.header.stamp.nanosec) for e in events])
+    assert len(times[0]) >= 2
+    assert times[0] == times[1]
+
+
+def test_stack_rejects_bad_arguments_in_one_line(tmp_path):
+    out, _, _ = run_stack(tmp_path, '--duration', '-1')
+    assert out.returncode == 2 and '--duration must be a positive' in out.stderr
+    out, _, _ = run_stack(tmp_path, '--duration', '1', '--config', str(tmp_path / 'nope.yaml'))
+    assert out.returncode == 1 and 'does not exist' in out.stderr
