@@ -1,0 +1,329 @@
+"""Host side of the brake servo link: a line protocol to the Arduino that drives the servo.
+
+The project's own protocol (research hardware_protocols.md §3.3), ASCII lines ending in
+``\\n`` at 115200 8N1; every command carries a sequence number and gets exactly one reply::
+
+    host -> Arduino                      Arduino -> host
+    B <seq> <0|1>   brake release/engage  OK <seq> <state> <pulse_us> <t_ms>
+    W <seq> <us>    raw pulse width [us]  ERR <seq> <code>     (seq '-' if unreadable)
+    P <seq>         ping                  READY robbit-brake <version> <pulse_min> <pulse_max>
+    Q <seq>         query                                      (at boot, once)
+
+``seq`` 0..255, ``state`` E (engaged), R (released) or U (a W pulse that is neither),
+``t_ms`` the Arduino's millis(); W clamps to [pulse_min, pulse_max] and answers the clamped
+width.  Error codes: BADCMD, BADARG, BADSEQ, OVERFLOW (line longer than 31 characters).
+
+Opening the port toggles DTR, which resets an Uno, so :meth:`ServoLink.open` waits for the
+READY banner (not a fixed sleep); a board that does not reset is found with a ping.  A reply
+that does not match the outstanding ``seq`` is dropped (a late answer to an earlier try);
+a timeout, an ``ERR -`` (the line was damaged) or a READY (the board rebooted and lost the
+command) retries with a new ``seq``.  ``ERR <seq> ...`` is the Arduino refusing a command it
+read correctly: raised, not retried.  The grammar helpers here are also the emulator's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass
+import time
+
+import serial
+
+MAX_LINE = 31           # characters before '\n'; the sketch's buffer is 32 bytes
+SEQ_MODULO = 256
+VERBS = ('B', 'W', 'P', 'Q')
+STATES = ('E', 'R', 'U')
+ERROR_CODES = ('BADCMD', 'BADARG', 'BADSEQ', 'OVERFLOW')
+BANNER = 'robbit-brake'
+
+
+# ---------------------------------------------------------------------------- grammar
+
+@dataclass(frozen=True)
+class Ready:
+    version: str
+    pulse_min: int
+    pulse_max: int
+
+
+@dataclass(frozen=True)
+class Ok:
+    seq: int
+    state: str
+    pulse_us: int
+    t_ms: int
+
+
+@dataclass(frozen=True)
+class Err:
+    seq: int | None      # None: the Arduino could not read the seq ('-')
+    code: str
+
+
+@dataclass(frozen=True)
+class Command:
+    verb: str
+    seq: int
+    args: tuple[int, ...]
+
+
+class GrammarError(ValueError):
+    def __init__(self, code: str, seq: int | None = None) -> None:
+        super().__init__(code)
+        self.code = code
+        self.seq = seq
+
+
+def format_command(verb: str, seq: int, *args: int) -> bytes:
+    return (' '.join([verb, str(seq), *(str(int(a)) for a in args)]) + '\n').encode('ascii')
+
+
+def _number(text: str) -> int | None:
+    return int(text) if text.isdigit() and len(text) <= 5 else None
+
+
+def parse_command(line: str) -> Command:
+    """Device side: a command line (without '\\n'); raises GrammarError(code, seq)."""
+    tokens = line.split()
+    if len(tokens) < 2:
+        raise GrammarError('BADSEQ')
+    seq = _number(tokens[1])
+    if seq is None or seq >= SEQ_MODULO:
+        raise GrammarError('BADSEQ')
+    verb, args = tokens[0], tokens[2:]
+    if verb not in VERBS:
+        raise GrammarError('BADCMD', seq)
+    values = tuple(_number(a) for a in args)
+    wanted = {'B': 1, 'W': 1, 'P': 0, 'Q': 0}[verb]
+    if len(values) != wanted or None in values:
+        raise GrammarError('BADARG', seq)
+    if verb == 'B' and values[0] not in (0, 1):
+        raise GrammarError('BADARG', seq)
+    return Command(verb, seq, values)  # type: ignore[arg-type]
+
+
+def format_ready(version: str, pulse_min: int, pulse_max: int) -> bytes:
+    return f'READY {BANNER} {version} {pulse_min} {pulse_max}\n'.encode('ascii')
+
+
+def format_ok(seq: int, state: str, pulse_us: int, t_ms: int) -> bytes:
+    return f'OK {seq} {state} {pulse_us} {t_ms}\n'.encode('ascii')
+
+
+def format_err(seq: int | None, code: str) -> bytes:
+    return f'ERR {"-" if seq is None else seq} {code}\n'.encode('ascii')
+
+
+def parse_reply(line: str) -> Ready | Ok | Err | None:
+    """Host side: a reply line (without '\\n'); None if it is not in the grammar."""
+    tokens = line.split()
+    try:
+        if tokens[0] == 'OK' and len(tokens) == 5 and tokens[2] in STATES:
+            return Ok(int(tokens[1]), tokens[2], int(tokens[3]), int(tokens[4]))
+        if tokens[0] == 'ERR' and len(tokens) == 3:
+            return Err(None if tokens[1] == '-' else int(tokens[1]), tokens[2])
+        if tokens[0] == 'READY' and len(tokens) == 5 and tokens[1] == BANNER:
+            return Ready(tokens[2], int(tokens[3]), int(tokens[4]))
+    except (IndexError, ValueError):
+        return None
+    return None
+
+
+# ---------------------------------------------------------------------------- host link
+
+class ServoLinkError(Exception):
+    """Base of the servo link errors; ``str()`` is meant for a fault field."""
+
+
+class ServoTimeoutError(ServoLinkError):
+    """No valid reply (or no READY) within the timeout, after the retries."""
+
+
+class ServoNackError(ServoLinkError):
+    """The Arduino answered ``ERR <seq> <code>`` to a command it read."""
+
+    def __init__(self, message: str, code: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+class ServoPortError(ServoLinkError):
+    """The port cannot be opened or was lost: ``open()`` again."""
+
+
+@dataclass(frozen=True)
+class ServoReply:
+    seq: int
+    state: str           # E, R or U
+    pulse_us: int        # pulse the Arduino now commands
+    t_ms: int            # Arduino millis() when it acted
+    rtt: float           # host round-trip time of this command [s]
+
+
+@dataclass
+class ServoLinkStats:
+    commands: int = 0
+    retries: int = 0
+    timeouts: int = 0
+    stale_replies: int = 0
+    garbage_lines: int = 0
+    damaged_commands: int = 0
+    resets: int = 0
+
+
+class ServoLink:
+    """The Arduino brake servo over a serial port (device path or pyserial URL).
+
+    ``reply_timeout`` per command try [s]; ``retries`` extra tries; ``ready_timeout`` for the
+    boot banner after the open-reset [s] (an Uno with Optiboot takes about 0.5 s).
+    """
+
+    def __init__(self, port: str, baud: int = 115200, reply_timeout: float = 0.1,
+                 retries: int = 2, ready_timeout: float = 3.0, poll: float = 0.005,
+                 serial_factory=None) -> None:
+        self.port = port
+        self.baud = baud
+        self.reply_timeout = reply_timeout
+        self.retries = retries
+        self.ready_timeout = ready_timeout
+        self.poll = poll
+        self.ready: Ready | None = None
+        self.last_reply: ServoReply | None = None
+        self.stats = ServoLinkStats()
+        self._factory = serial_factory or serial.serial_for_url
+        self._serial = None
+        self._buffer = bytearray()
+        self._seq = 0
+
+    # ------------------------------------------------------------------ port
+    def open(self) -> Ready | None:
+        """Open the port, wait for READY (the DTR reset); else probe with a ping.
+
+        Returns the banner, or None for a board that did not reset but answers pings.
+        """
+        self.close()
+        try:
+            self._serial = self._factory(self.port, baudrate=self.baud, timeout=self.poll,
+                                         write_timeout=1.0, xonxoff=False, rtscts=False)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise ServoPortError(f'cannot open servo port {self.port}: {exc}') from exc
+        self._buffer.clear()
+        self.ready = None
+        deadline = time.monotonic() + self.ready_timeout
+        while time.monotonic() < deadline:
+            line = self._read_line(deadline)
+            if line is None:
+                break
+            reply = parse_reply(line)
+            if isinstance(reply, Ready):
+                self.ready = reply
+                return reply
+            self.stats.garbage_lines += 1   # boot noise, a bootloader byte, a stale reply
+        try:
+            self.ping()
+        except ServoLinkError as exc:
+            raise ServoTimeoutError(
+                f'servo link {self.port}: no READY within {self.ready_timeout:.1f} s '
+                f'and no answer to a ping ({exc})') from exc
+        return None
+
+    def close(self) -> None:
+        ser, self._serial = self._serial, None
+        if ser is not None:
+            with contextlib.suppress(serial.SerialException, OSError):
+                ser.close()
+
+    @property
+    def is_open(self) -> bool:
+        return self._serial is not None
+
+    def __enter__(self) -> ServoLink:
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ commands
+    def set_brake(self, engage: bool) -> ServoReply:
+        """Engage (True) or release the brake with the sketch's calibrated pulse widths."""
+        return self.command('B', 1 if engage else 0)
+
+    def set_pulse(self, pulse_us: int) -> ServoReply:
+        """Command a raw pulse width [us] (the Arduino clamps it to its range)."""
+        return self.command('W', int(pulse_us))
+
+    def ping(self) -> ServoReply:
+        return self.command('P')
+
+    def query(self) -> ServoReply:
+        return self.command('Q')
+
+    def command(self, verb: str, *args: int) -> ServoReply:
+        """Send one command and return its OK reply; retried as in the module docstring."""
+        if self._serial is None:
+            raise ServoPortError(f'servo port {self.port} is not open')
+        last = ''
+        for attempt in range(1 + self.retries):
+            if attempt:
+                self.stats.retries += 1
+            seq = self._next_seq()
+            start = time.perf_counter()
+            try:
+                self._serial.write(format_command(verb, seq, *args))
+                outcome = self._await_reply(seq, start)
+            except (serial.SerialException, OSError) as exc:
+                self.close()
+                raise ServoPortError(f'servo port {self.port} lost: {exc}') from exc
+            if isinstance(outcome, ServoReply):
+                self.stats.commands += 1
+                self.last_reply = outcome
+                return outcome
+            last = outcome
+        raise ServoTimeoutError(
+            f'servo command {verb} failed after {1 + self.retries} tries: {last}')
+
+    def _next_seq(self) -> int:
+        self._seq = (self._seq + 1) % SEQ_MODULO
+        return self._seq
+
+    def _await_reply(self, seq: int, start: float) -> ServoReply | str:
+        """The reply to ``seq``, or a string saying why this try failed (retry)."""
+        deadline = time.monotonic() + self.reply_timeout
+        while True:
+            line = self._read_line(deadline)
+            if line is None:
+                self.stats.timeouts += 1
+                return f'no reply within {self.reply_timeout * 1e3:.0f} ms'
+            reply = parse_reply(line)
+            if isinstance(reply, Ok) and reply.seq == seq:
+                return ServoReply(seq, reply.state, reply.pulse_us, reply.t_ms,
+                                  time.perf_counter() - start)
+            if isinstance(reply, Err) and reply.seq == seq:
+                raise ServoNackError(f'Arduino refused command seq {seq}: {reply.code}',
+                                     reply.code)
+            if isinstance(reply, Err) and reply.seq is None:
+                self.stats.damaged_commands += 1
+                return f'command line damaged ({reply.code})'
+            if isinstance(reply, Ready):
+                self.stats.resets += 1
+                self.ready = reply
+                return 'the Arduino rebooted (READY) and lost the command'
+            if reply is None:
+                self.stats.garbage_lines += 1
+            else:
+                self.stats.stale_replies += 1
+
+    def _read_line(self, deadline: float) -> str | None:
+        ser = self._serial
+        while True:
+            end = self._buffer.find(b'\n')
+            if end >= 0:
+                raw = bytes(self._buffer[:end])
+                del self._buffer[: end + 1]
+                return raw.decode('ascii', 'replace').strip()
+            if time.monotonic() >= deadline:
+                return None
+            chunk = ser.read(max(1, ser.in_waiting))
+            if chunk:
+                self._buffer += chunk
