@@ -264,6 +264,11 @@ class ServoLink:
         if self._serial is None:
             raise ServoPortError(f'servo port {self.port} is not open')
         last = ''
+        try:
+            self._drain()
+        except (serial.SerialException, OSError) as exc:
+            self.close()
+            raise ServoPortError(f'servo port {self.port} lost: {exc}') from exc
         for attempt in range(1 + self.retries):
             if attempt:
                 self.stats.retries += 1
@@ -282,6 +287,23 @@ class ServoLink:
             last = outcome
         raise ServoTimeoutError(
             f'servo command {verb} failed after {1 + self.retries} tries: {last}')
+
+    def _drain(self) -> None:
+        """Handle lines that arrived between commands (a READY after a reboot, late replies)."""
+        waiting = self._serial.in_waiting
+        if waiting:
+            self._buffer += self._serial.read(waiting)
+        while (end := self._buffer.find(b'\n')) >= 0:
+            line = bytes(self._buffer[:end]).decode('ascii', 'replace').strip()
+            del self._buffer[: end + 1]
+            reply = parse_reply(line)
+            if isinstance(reply, Ready):
+                self.stats.resets += 1
+                self.ready = reply
+            elif reply is None:
+                self.stats.garbage_lines += 1
+            else:
+                self.stats.stale_replies += 1
 
     def _next_seq(self) -> int:
         self._seq = (self._seq + 1) % SEQ_MODULO

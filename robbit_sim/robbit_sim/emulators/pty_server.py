@@ -82,6 +82,7 @@ class PtyServer:
     def _open_pty(self) -> None:
         master, slave = os.openpty()
         tty.setraw(slave)          # raw before the host opens it (research §1.13)
+        os.set_blocking(master, False)   # select() can race with the host opening the port
         self._master, self.port = master, os.ttyname(slave)
         if self.detect_open:
             os.close(slave)
@@ -154,6 +155,8 @@ class PtyServer:
                 if readable:
                     try:
                         data = os.read(master, 4096)
+                    except BlockingIOError:
+                        data = b''
                     except OSError as exc:
                         if exc.errno != errno.EIO:
                             raise
