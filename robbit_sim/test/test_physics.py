@@ -23,7 +23,7 @@ def contact_velocity(p, phi, u):
     return u[..., 1] + sx * u[..., 2], u[..., 0] - sy * u[..., 2]
 
 
-# -- rest, flight, brake ------------------------------------------------------------------------
+# -- rest, flight, brake --------------------------------------------------------------------------
 
 
 def test_rest_posture_is_an_equilibrium():
@@ -138,7 +138,7 @@ def test_servo_brake_closes_after_travel_catches_next_pin_and_opens_after_travel
     assert not sim.plate_closed[0]
 
 
-# -- stance ------------------------------------------------------------------------------------
+# -- stance ---------------------------------------------------------------------------------------
 
 
 def eq15(p, torque):
@@ -205,7 +205,7 @@ def test_passive_runs_never_gain_energy_over_20_s():
         sim.step(0.0, False)
         if k % 10 == 9:
             E = sim.energy()
-            assert np.all(E <= prev + 1e-12 * (1 + prev)), k
+            assert np.all(prev + 1e-12 * (1 + prev) >= E), k
             prev = E
     assert np.all(prev <= E0)
     assert sim.solver_fallbacks == 0
@@ -230,7 +230,7 @@ def test_rest_posture_is_stable_under_small_perturbation():
     assert np.all(np.abs(sim.q[:, 0]) < 2 * P.radius * phi_max)  # and does not roll away
 
 
-# -- batch ---------------------------------------------------------------------------------------
+# -- batch ----------------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize('brake_model', ['ideal', 'servo'])
@@ -259,7 +259,7 @@ def test_batch_of_n_equals_n_single_runs(brake_model):
         np.testing.assert_allclose(us[0], ub[i], rtol=0, atol=1e-12)
 
 
-# -- the paper's controller ------------------------------------------------------------------------
+# -- the paper's controller -----------------------------------------------------------------------
 
 
 def test_impulse_limit_control_from_rest_hops_forward():
@@ -286,7 +286,7 @@ def test_impulse_limit_control_from_rest_hops_forward():
     assert sim.solver_fallbacks == 0
 
 
-# -- property tests --------------------------------------------------------------------------------
+# -- property tests -------------------------------------------------------------------------------
 
 params_strategy = st.builds(
     RobotParams,
@@ -369,7 +369,7 @@ def test_contact_solver_picks_each_case():
     np.testing.assert_allclose(lt, [0.0, -0.1, -0.5, 0.5])
 
 
-# -- parameters --------------------------------------------------------------------------------------
+# -- parameters -----------------------------------------------------------------------------------
 
 
 def test_defaults_are_table_one():
@@ -415,7 +415,7 @@ def test_from_dict_accepts_field_names_and_names_unknown_keys():
     p = RobotParams.from_dict({'friction': 2, 'brake_model': 'servo', 'dt': 1e-4})
     assert p.friction == 2.0 and isinstance(p.friction, float) and p.brake_model == 'servo'
     assert RobotParams.from_dict(p.to_dict()) == p
-    with pytest.raises(ValueError, match='frction.*radiuss|radiuss'):
+    with pytest.raises(ValueError, match=r'frction, radiuss'):
         RobotParams.from_dict({'frction': 1.0, 'radiuss': 0.2})
 
 

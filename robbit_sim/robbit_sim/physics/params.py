@@ -130,7 +130,8 @@ class RobotParams:
         unknown = sorted(k for k in values if k not in known)
         if unknown:
             raise ValueError(
-                f'unknown RobotParams key(s): {", ".join(unknown)}; known: {", ".join(sorted(known))}'
+                f'unknown RobotParams key(s): {", ".join(unknown)}; '
+                f'known: {", ".join(sorted(known))}'
             )
         return cls(**dict(values))
 

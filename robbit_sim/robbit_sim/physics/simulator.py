@@ -181,7 +181,7 @@ class Simulator:
         h = self._h
         torque = np.asarray(torque, dtype=float)
         brake = np.asarray(brake, dtype=bool)
-        x, y, phi, th = self._q
+        _x, y, phi, th = self._q
         xd, yd, phid, thd = self._u
 
         # free velocities: gravity and the internal motor torque
