@@ -103,6 +103,7 @@ class ArduinoServoCore:
         self._booted_at = 0.0
         self._faults = {'delay': 0, 'drop_reply': 0, 'garble': 0, 'corrupt_rx': 0}
         self._delay = 0.0
+        self._pending = (0.0, 0)
         self.reset(0.0, announce=False)
 
     # ------------------------------------------------------------------ faults
@@ -203,13 +204,14 @@ class ArduinoServoCore:
                       'R' if pulse_us == self.release_us else 'U')
         frames = (now - self._boot_start) / self.frame_period
         next_frame = self._boot_start + (int(frames) + 1) * self.frame_period
+        self._pending = (next_frame, pulse_us)
         self.out.call(lambda: self._pulse_out(pulse_us, next_frame), next_frame)
 
-    def _pulse_out(self, pulse_us: int, now: float) -> None:
-        if pulse_us != self.pulse_us:
-            return              # superseded within the same frame
+    def _pulse_out(self, pulse_us: int, frame: float) -> None:
+        if self._pending[0] == frame and self._pending[1] != pulse_us:
+            return              # superseded by a later command for the same servo frame
         self.output_pulse_us = pulse_us
-        self.servo.command(pulse_us, now)
+        self.servo.command(pulse_us, frame)
         if self.on_pulse is not None:
             self.on_pulse(pulse_us)
 
