@@ -8,7 +8,11 @@ package_name = 'robbit_analysis'
 
 # Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
 # as hyphens), the console script of the activated environment (DESIGN.md §6).
-EXECUTABLES = {}
+EXECUTABLES = {
+    'analyze': 'robbit_analysis.analyze:main',
+    'replay': 'robbit_analysis.replay:main',
+    'gait_metrics': 'robbit_analysis.gait_metrics:main',
+}
 
 setup(
     name=package_name,

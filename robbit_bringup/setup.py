@@ -9,6 +9,7 @@ package_name = 'robbit_bringup'
 # Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
 # as hyphens), the console script of the activated environment (DESIGN.md §6).
 EXECUTABLES = {
+    'recorder': 'robbit_bringup.recorder:main',
     'stack': 'robbit_bringup.stack:main',
     'demo': 'robbit_bringup.demo:main',
 }

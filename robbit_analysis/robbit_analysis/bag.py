@@ -1,0 +1,351 @@
+"""Read Robbit bags (rosbag2-convention MCAP) into per-topic arrays; salvage truncated files.
+
+ROS-free: decoding uses the definitions embedded in the file (mcap_ros2's ``DecoderFactory``),
+so no ROS install or typestore is needed.
+
+- ``read_bag(path, topics=None)`` reads a finished bag (footer, summary, indexes) in log-time
+  order and raises ``BagError`` with a hint for a truncated one (a recorder killed mid-run).
+- ``read_bag(path, salvage=True)`` reads every complete record of a truncated file with the
+  non-seeking stream reader (research/rosbag2_mcap.md §5) and says how much was lost.
+- ``salvage_file(src, dst)`` rewrites a truncated file as a valid, indexed MCAP (like
+  ``mcap recover``), readable by rosbags and ``ros2 bag``.
+
+Times: ``stamp_ns`` is ``header.stamp`` when the type has one (when the sample was taken), else
+the log time; ``log_time_ns`` is when the recorder received it (sim time in the stack).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+import json
+import os
+import pathlib
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+class BagError(Exception):
+    """A bag that cannot be read as asked (missing, not MCAP, truncated)."""
+
+
+@dataclass
+class TopicData:
+    """One topic's messages in time order: decoded objects plus time arrays [ns]."""
+
+    name: str
+    type: str
+    messages: list = field(default_factory=list)
+    log_time_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    publish_time_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    stamp_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __len__(self) -> int:
+        return len(self.messages)
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times [s] (header.stamp, else log time)."""
+        return self.stamp_ns * 1e-9
+
+    def field(self, path: str, dtype=float) -> np.ndarray:
+        """A field as an array, e.g. 'x', 'pose.position.x', 'in_contact'."""
+        names = path.split('.')
+
+        def get(msg):
+            for name in names:
+                msg = getattr(msg, name)
+            return msg
+
+        return np.fromiter((get(m) for m in self.messages), dtype=dtype, count=len(self.messages))
+
+
+@dataclass
+class Run:
+    """A bag's contents: topics by absolute name, metadata records, salvage report."""
+
+    path: pathlib.Path
+    topics: dict[str, TopicData]
+    metadata: dict[str, dict[str, str]]
+    salvage: dict | None = None
+
+    def topic(self, name: str) -> TopicData | None:
+        """A topic by absolute name or relative tail ('sim/state' finds /robbit/sim/state)."""
+        return self.topics.get(name) or next(
+            (t for n, t in self.topics.items() if n.endswith('/' + name.lstrip('/'))), None
+        )
+
+    def count(self, name: str) -> int:
+        topic = self.topic(name)
+        return 0 if topic is None else len(topic)
+
+    @property
+    def parameters(self) -> dict:
+        """The run's parameters from the recorder's robbit record ({} if none)."""
+        try:
+            return json.loads(self.metadata.get('robbit', {}).get('parameters', '{}')) or {}
+        except ValueError:
+            return {}
+
+
+def _stamp_ns(msg) -> int | None:
+    header = getattr(msg, 'header', None)
+    stamp = getattr(header, 'stamp', None) if header is not None else getattr(msg, 'clock', None)
+    if stamp is None or not hasattr(stamp, 'nanosec'):
+        return None
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _finish(topics: dict[str, TopicData], rows: dict[str, list]) -> dict[str, TopicData]:
+    for name, items in rows.items():
+        data = topics[name]
+        if not items:
+            continue
+        log_time = np.array([r[0] for r in items], np.int64)
+        publish = np.array([r[1] for r in items], np.int64)
+        stamps = [_stamp_ns(r[2]) for r in items]
+        stamp = np.array([s if s is not None else lt for s, lt in zip(stamps, log_time)], np.int64)
+        order = np.argsort(log_time, kind='stable')
+        data.log_time_ns, data.publish_time_ns, data.stamp_ns = (
+            log_time[order],
+            publish[order],
+            stamp[order],
+        )
+        data.messages = [items[i][2] for i in order]
+    return topics
+
+
+def _selected(name: str, topics: Iterable[str] | None) -> bool:
+    if topics is None:
+        return True
+    return any(name == t or name.endswith('/' + t.lstrip('/')) for t in topics)
+
+
+def has_footer(path) -> bool:
+    """True when the file ends with the MCAP magic (it was finished)."""
+    size = os.path.getsize(path)
+    if size < 2 * len(MCAP_MAGIC):
+        return False
+    with open(path, 'rb') as f:
+        f.seek(-len(MCAP_MAGIC), os.SEEK_END)
+        return f.read() == MCAP_MAGIC
+
+
+def _check(path) -> pathlib.Path:
+    path = pathlib.Path(path)
+    if not path.exists():
+        raise BagError(f'{path}: no such bag')
+    if path.is_dir():
+        found = sorted(path.glob('*.mcap'))
+        if len(found) != 1:
+            raise BagError(f'{path}: a directory with {len(found)} .mcap files; give the file')
+        path = found[0]
+    with open(path, 'rb') as f:
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise BagError(f'{path}: not an MCAP file (or empty: the recorder never flushed)')
+    return path
+
+
+def read_bag(path, topics: Iterable[str] | None = None, *, salvage: bool = False) -> Run:
+    """Read a bag; `topics` (absolute or relative tails) limits what is decoded."""
+    path = _check(path)
+    topics = list(topics) if topics is not None else None
+    if not has_footer(path):
+        if not salvage:
+            raise BagError(
+                f'{path}: truncated (no MCAP footer: the recorder was killed or is still '
+                'writing); use --salvage to read every complete message'
+            )
+        return _read_stream(path, topics)
+    run = _read_indexed(path, topics)
+    if salvage:
+        run.salvage = {'truncated': False, 'bytes_lost': 0, 'messages': _total(run)}
+    return run
+
+
+def _total(run: Run) -> int:
+    return sum(len(t) for t in run.topics.values())
+
+
+def _read_indexed(path: pathlib.Path, topics) -> Run:
+    try:
+        with open(path, 'rb') as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            summary = reader.get_summary()
+            if summary is None:
+                raise BagError(f'{path}: no summary section; use --salvage')
+            result = {
+                c.topic: TopicData(c.topic, summary.schemas[c.schema_id].name)
+                for c in summary.channels.values()
+                if _selected(c.topic, topics) and c.schema_id in summary.schemas
+            }
+            rows = {name: [] for name in result}
+            if result:
+                for _schema, channel, message, decoded in reader.iter_decoded_messages(
+                    topics=list(result), log_time_order=True
+                ):
+                    rows[channel.topic].append((message.log_time, message.publish_time, decoded))
+            metadata = {}
+            for record in reader.iter_metadata():
+                metadata[record.name] = dict(record.metadata)  # the last record of a name wins
+    except McapError as error:
+        raise BagError(f'{path}: unreadable MCAP ({error}); try --salvage') from error
+    return Run(path, _finish(result, rows), metadata)
+
+
+def iter_complete_records(f):
+    """(record, end offset of its top-level record) for every complete record of a file.
+
+    Stops quietly at the first incomplete or damaged record (a truncated file ends inside
+    one); chunks are opened here so that a chunk counts only when it is complete.
+    """
+    reader = StreamReader(f, emit_chunks=True)
+    records = reader.records
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            return
+        except Exception:
+            return
+        end = f.tell()
+        if isinstance(record, Chunk):
+            inner = StreamReader(_chunk_bytes(record), skip_magic=True).records
+            while True:
+                try:
+                    yield next(inner), end
+                except StopIteration:
+                    break
+                except McapError:  # EndOfFile at the end of the chunk's records
+                    break
+            continue
+        yield record, end
+        if isinstance(record, Footer):
+            return
+
+
+def _chunk_bytes(chunk: Chunk):
+    import io
+
+    if chunk.compression == 'zstd':
+        import zstandard
+
+        data = zstandard.ZstdDecompressor().decompress(
+            chunk.data, max_output_size=chunk.uncompressed_size
+        )
+    elif chunk.compression == 'lz4':
+        import lz4.frame
+
+        data = lz4.frame.decompress(chunk.data)
+    else:
+        data = chunk.data
+    return io.BytesIO(data)
+
+
+def _scan(path: pathlib.Path):
+    """Schemas, channels, messages (in file order), metadata and bytes used of any MCAP file."""
+    schemas, channels, messages, metadata = {}, {}, [], []
+    used = len(MCAP_MAGIC)
+    with open(path, 'rb') as f:
+        for record, end in iter_complete_records(f):
+            used = end
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                messages.append(record)
+            elif isinstance(record, Metadata):
+                metadata.append(record)
+    return schemas, channels, messages, metadata, used
+
+
+def _salvage_report(path, messages, used, chunk_bytes_per_message) -> dict:
+    size = os.path.getsize(path)
+    lost = max(0, size - used)
+    return {
+        'truncated': True,
+        'file_bytes': size,
+        'bytes_lost': lost,
+        'messages': len(messages),
+        # A rough count of what the lost bytes held, from the density of the recovered data.
+        'messages_lost_estimate': round(lost / chunk_bytes_per_message)
+        if chunk_bytes_per_message
+        else None,
+        'recovered_until_ns': max((m.log_time for m in messages), default=None),
+    }
+
+
+def _read_stream(path: pathlib.Path, topics) -> Run:
+    schemas, channels, messages, metadata_records, used = _scan(path)
+    factory = DecoderFactory()
+    decoders, result = {}, {}
+    for channel in channels.values():
+        schema = schemas.get(channel.schema_id)
+        if schema is None or not _selected(channel.topic, topics):
+            continue
+        decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+        result[channel.topic] = TopicData(channel.topic, schema.name)
+    rows = {name: [] for name in result}
+    for message in messages:
+        decoder = decoders.get(message.channel_id)
+        if decoder is not None:
+            topic = channels[message.channel_id].topic
+            rows[topic].append((message.log_time, message.publish_time, decoder(message.data)))
+    metadata = {m.name: dict(m.metadata) for m in metadata_records}
+    density = (used / len(messages)) if messages else None
+    run = Run(path, _finish(result, rows), metadata)
+    run.salvage = _salvage_report(path, messages, used, density)
+    return run
+
+
+def salvage_file(src, dst, *, compression: str = 'zstd') -> dict:
+    """Rewrite every complete record of `src` into a valid, indexed MCAP `dst`; the report."""
+    from mcap.writer import CompressionType, Writer
+
+    src = _check(src)
+    schemas, channels, messages, metadata_records, used = _scan(src)
+    header_profile, header_library = 'ros2', 'robbit_analysis salvage'
+    with open(src, 'rb') as f:
+        for record in StreamReader(f).records:
+            header_profile, header_library = record.profile, record.library
+            break
+    compressions = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}
+    with open(dst, 'wb') as out:
+        writer = Writer(out, compression=compressions.get(compression, CompressionType.NONE))
+        writer.start(profile=header_profile, library=header_library)
+        schema_ids = {
+            sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in schemas.items()
+        }
+        channel_ids = {
+            cid: writer.register_channel(
+                c.topic, c.message_encoding, schema_ids[c.schema_id], c.metadata
+            )
+            for cid, c in channels.items()
+            if c.schema_id in schema_ids
+        }
+        for record in metadata_records:
+            writer.add_metadata(record.name, record.metadata)
+        written = 0
+        for message in sorted(messages, key=lambda m: m.log_time):
+            if message.channel_id in channel_ids:
+                writer.add_message(
+                    channel_ids[message.channel_id],
+                    message.log_time,
+                    message.data,
+                    message.publish_time,
+                    message.sequence,
+                )
+                written += 1
+        writer.finish()
+    report = _salvage_report(src, messages, used, used / len(messages) if messages else None)
+    report['messages'] = written
+    report['truncated'] = not has_footer(src)
+    return report

@@ -1,0 +1,449 @@
+"""Recorder node: the robbit topics, serialized, into one rosbag2-compatible MCAP file.
+
+``ros2 run robbit_bringup recorder --ros-args -r __ns:=/robbit -p output:=runs/demo.mcap
+-p use_sim_time:=true``
+
+Subscribes raw (CDR bytes, no deserialisation) to every requested topic as soon as a publisher
+for it appears (discovery keeps running until stop), with rosbag2's QoS rule: reliable /
+transient-local only if every publisher offers it. The file layout is mcap_writer's (rosbag2
+conventions). Timestamps:
+
+- ``log_time`` = receive time: with ``use_sim_time`` the latest /clock value seen by the
+  recorder (what ``node.now()`` would give); without it rmw's receive timestamp (system time).
+- Before the first /clock message (sim time only) messages are held in memory and written with
+  ``log_time`` = the first clock value when it arrives: nothing is dropped and the bag timeline
+  never starts at 0 then jumps (rosbag2 instead drops them). They are not crash-safe until
+  then. If no clock ever arrives they are written at stop with their header stamp (else 0).
+- ``publish_time`` = the message's ``header.stamp`` (its leading Time, so /clock's own value)
+  when its type starts with one, else the ``log_time``.
+
+The file is flushed every ``flush_period`` seconds of wall time (steady clock, also while sim
+time is paused) and finished cleanly on SIGINT/SIGTERM; the last log line gives the per-topic
+counts. A ``robbit`` Metadata record written at the start holds the run's parameters and the
+project version (it survives a crash); a ``rosbag2`` record at the end makes ``ros2 bag info``
+work on the bare file.
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib
+import importlib.metadata
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (
+    QoSDurabilityPolicy,
+    QoSHistoryPolicy,
+    QoSProfile,
+    QoSReliabilityPolicy,
+)
+from rclpy.signals import SignalHandlerOptions
+import yaml
+
+from robbit_bringup.mcap_writer import (
+    COMPRESSIONS,
+    McapBagWriter,
+    adapt_qos_to_offers,
+    leading_stamp_ns,
+    message_definition,
+    qos_dict,
+)
+
+# DESIGN §4: every robbit topic (relative, so the namespace moves them), mocap and /clock.
+DEFAULT_TOPICS = [
+    'motor/torque_setpoint',
+    'motor/state',
+    'encoder',
+    'brake/command',
+    'brake/events',
+    'sim/state',
+    'hw/motor/command',
+    'hw/motor/feedback',
+    'hw/servo/command',
+    'gait/metrics',
+    'mocap/pose',
+    '/clock',
+]
+ALL_TOPICS = '*'
+_NEVER_RECORDED = ('/rosout', '/parameter_events')
+
+
+def project_version() -> dict:
+    """Package version plus the git commit of the source tree when it is a checkout."""
+    try:
+        version = importlib.metadata.version('robbit_bringup')
+    except importlib.metadata.PackageNotFoundError:
+        version = 'unknown'
+    root = os.environ.get('ROBBIT_ROOT') or str(pathlib.Path(__file__).resolve().parents[2])
+    commit = ''
+    try:
+        out = subprocess.run(
+            ['git', '-C', root, 'describe', '--always', '--dirty', '--abbrev=12'],
+            capture_output=True,
+            text=True,
+            timeout=2.0,
+            check=False,
+        )
+        commit = out.stdout.strip() if out.returncode == 0 else ''
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {'project_version': version, 'git_commit': commit}
+
+
+def load_run_parameters(value: str):
+    """run_parameters: '' -> {}, a file path -> its YAML/JSON, else the text as YAML/JSON."""
+    if not value:
+        return {}, ''
+    path = pathlib.Path(value)
+    source = 'inline'
+    try:
+        if len(value) < 4096 and path.is_file():
+            value, source = path.read_text(), str(path.resolve())
+    except OSError:
+        pass
+    return yaml.safe_load(value), source
+
+
+def _duration(duration) -> dict:
+    ns = duration.nanoseconds
+    return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
+
+
+def offered_qos(info) -> dict:
+    """A publisher's TopicEndpointInfo QoS in rosbag2's v9 layout."""
+    qos = info.qos_profile
+    return qos_dict(
+        reliability=qos.reliability.name.lower(),
+        durability=qos.durability.name.lower(),
+        history=qos.history.name.lower(),
+        depth=qos.depth,
+        deadline=_duration(qos.deadline),
+        lifespan=_duration(qos.lifespan),
+        liveliness=qos.liveliness.name.lower(),
+        liveliness_lease_duration=_duration(qos.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions,
+    )
+
+
+def message_class(type_name: str):
+    package, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+class Recorder(Node):
+    """Discovers the requested topics, subscribes raw and writes them to one MCAP file."""
+
+    def __init__(self) -> None:
+        super().__init__('recorder')
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        output = self.declare_parameter(
+            'output',
+            'runs/run.mcap',
+            ParameterDescriptor(description='path of the .mcap file to write', read_only=True),
+        ).value
+        topics = self.declare_parameter(
+            'topics',
+            DEFAULT_TOPICS,
+            ParameterDescriptor(
+                description='topics to record (relative names resolve in the namespace); '
+                "'*' records every topic",
+                read_only=True,
+            ),
+        ).value
+        self.flush_period = self.declare_parameter(
+            'flush_period',
+            0.5,
+            ParameterDescriptor(
+                description='wall-clock period of file flushes [s]: the most a crash loses',
+                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)],
+                read_only=True,
+            ),
+        ).value
+        compression = self.declare_parameter(
+            'compression',
+            'zstd',
+            ParameterDescriptor(
+                description='chunk compression: zstd, lz4 or none', read_only=True
+            ),
+        ).value
+        run_parameters = self.declare_parameter(
+            'run_parameters',
+            '',
+            ParameterDescriptor(
+                description="the run's parameters for the robbit metadata record: a YAML/JSON "
+                'file path or text',
+                read_only=True,
+            ),
+        ).value
+        self.discovery_period = self.declare_parameter(
+            'discovery_period',
+            0.2,
+            ParameterDescriptor(
+                description='wall-clock period of topic discovery [s]',
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)],
+                read_only=True,
+            ),
+        ).value
+        self.queue_depth = self.declare_parameter(
+            'queue_depth',
+            1000,
+            ParameterDescriptor(
+                description='subscription history depth [messages] (rosbag2 uses 10; a deeper '
+                'queue absorbs Python scheduling hiccups at 1 kHz)',
+                integer_range=[IntegerRange(from_value=1, to_value=100000)],
+                read_only=True,
+            ),
+        ).value
+        overwrite = self.declare_parameter(
+            'overwrite',
+            False,
+            ParameterDescriptor(description='replace an existing output file', read_only=True),
+        ).value
+        fsync = self.declare_parameter(
+            'fsync',
+            False,
+            ParameterDescriptor(
+                description='fsync on every flush (power-loss safety)', read_only=True
+            ),
+        ).value
+        self.sim_time = bool(self.get_parameter('use_sim_time').value)
+
+        parameters, source = load_run_parameters(run_parameters)
+        version = project_version()
+        self.bag = McapBagWriter(
+            output,
+            compression=compression,
+            fsync=fsync,
+            overwrite=overwrite,
+            library=f'robbit_recorder/{version["project_version"]} (mcap-python '
+            f'{importlib.metadata.version("mcap")})',
+        )
+        recorder_params = {
+            'output': output,
+            'topics': list(topics),
+            'flush_period': self.flush_period,
+            'compression': compression,
+            'queue_depth': self.queue_depth,
+            'use_sim_time': self.sim_time,
+            'namespace': self.get_namespace(),
+        }
+        self.bag.add_metadata(
+            'robbit',
+            {
+                'project': 'robbit',
+                **version,
+                'run_name': pathlib.Path(output).stem,
+                'started_utc': datetime.datetime.now(datetime.UTC).isoformat(),
+                'parameters': json.dumps(parameters, sort_keys=True, default=str),
+                'parameters_source': source,
+                'recorder': json.dumps(recorder_params, sort_keys=True),
+            },
+        )
+        self.bag.flush()
+
+        self.record_all = ALL_TOPICS in topics
+        self.wanted = {self.resolve_topic_name(t) for t in topics if t != ALL_TOPICS}
+        self.subscriptions_by_topic: dict[str, object] = {}
+        self.skipped: set[str] = set()
+        self.clock_ns: int | None = None
+        self.received = 0
+        self.pending: list[tuple[str, bytes, int | None]] = []
+        self._clock_only = None
+        if self.sim_time:
+            # Follows /clock for log_time until /clock itself is recorded (then that callback).
+            self._clock_only = self.create_subscription(
+                message_class('rosgraph_msgs/msg/Clock'),
+                '/clock',
+                self._on_clock_only,
+                QoSProfile(depth=10, reliability=QoSReliabilityPolicy.BEST_EFFORT),
+                raw=True,
+            )
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self.discovery_period, self.discover, clock=steady)
+        self.create_timer(self.flush_period, self.bag.flush, clock=steady)
+        self.get_logger().info(
+            f'recording to {self.bag.path} ({compression}, flush every {self.flush_period} s, '
+            f'{"sim" if self.sim_time else "system"} time): '
+            + ('every topic' if self.record_all else ', '.join(sorted(self.wanted)))
+        )
+        self.discover()
+
+    def _validate_parameters(self, params):
+        for param in params:
+            if param.name == 'compression' and param.value not in COMPRESSIONS:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'compression must be one of {sorted(COMPRESSIONS)}',
+                )
+            if param.name == 'output' and not str(param.value).strip():
+                return SetParametersResult(successful=False, reason='output must be a path')
+        return SetParametersResult(successful=True)
+
+    # -- discovery ----------------------------------------------------------------------------
+
+    def discover(self) -> None:
+        for name, types in self.get_topic_names_and_types():
+            if name in self.subscriptions_by_topic or name in self.skipped:
+                continue
+            if not (name in self.wanted or (self.record_all and name not in _NEVER_RECORDED)):
+                continue
+            publishers = self.get_publishers_info_by_topic(name)
+            if not publishers:
+                continue  # only subscribers so far: no offers to adapt to, no data to record
+            if len(types) > 1:
+                self.get_logger().warning(
+                    f'{name} has several types {types}; recording {types[0]}'
+                )
+            self._subscribe(name, types[0], publishers)
+
+    def _subscribe(self, name: str, type_name: str, publishers) -> None:
+        try:
+            msg_type = message_class(type_name)
+            definition = message_definition(type_name)
+        except (ImportError, AttributeError, LookupError, ValueError) as error:
+            self.get_logger().error(f'not recording {name}: {error}')
+            self.skipped.add(name)
+            return
+        offers = [offered_qos(info) for info in publishers]
+        hashes = {str(info.topic_type_hash) for info in publishers}
+        adapted = adapt_qos_to_offers(offers)
+        qos = QoSProfile(
+            history=QoSHistoryPolicy.KEEP_LAST,
+            depth=self.queue_depth,
+            reliability=QoSReliabilityPolicy.RELIABLE
+            if adapted['reliability'] == 'reliable'
+            else QoSReliabilityPolicy.BEST_EFFORT,
+            durability=QoSDurabilityPolicy.TRANSIENT_LOCAL
+            if adapted['durability'] == 'transient_local'
+            else QoSDurabilityPolicy.VOLATILE,
+        )
+        self.bag.add_topic(
+            name,
+            type_name,
+            offers,
+            topic_type_hash=hashes.pop() if len(hashes) == 1 else '',
+            definition=definition,
+        )
+        stamped = self.bag.topics[name]['stamped']
+        is_clock = self.sim_time and name == '/clock'
+
+        def on_message(data, info):
+            self._on_message(name, data, info, stamped, is_clock)
+
+        self.subscriptions_by_topic[name] = self.create_subscription(
+            msg_type, name, on_message, qos, raw=True
+        )
+        if is_clock and self._clock_only is not None:
+            self.destroy_subscription(self._clock_only)
+            self._clock_only = None
+        self.get_logger().info(
+            f'recording {name} [{type_name}] {adapted["reliability"]}/{adapted["durability"]} '
+            f'({len(publishers)} publisher(s))'
+        )
+
+    # -- messages -----------------------------------------------------------------------------
+
+    def _on_clock_only(self, data, info=None) -> None:
+        self._advance_clock(data)
+
+    def _advance_clock(self, data: bytes) -> None:
+        stamp = leading_stamp_ns(data)
+        if stamp is None:
+            return
+        first = self.clock_ns is None
+        self.clock_ns = stamp if first else max(self.clock_ns, stamp)
+        if first and self.pending:
+            for name, payload, source in self.pending:
+                self.bag.write(name, payload, stamp, stamp if source is None else source)
+            self.get_logger().info(
+                f'clock started at {stamp * 1e-9:.3f} s: wrote {len(self.pending)} message(s) '
+                'received before it with that log time'
+            )
+            self.pending.clear()
+
+    def _on_message(self, name, data, info, stamped, is_clock) -> None:
+        self.received += 1
+        source = leading_stamp_ns(data) if stamped else None
+        if not self.sim_time:
+            log_time = info['received_timestamp']
+        else:
+            if is_clock:
+                self._advance_clock(data)
+            if self.clock_ns is None:
+                self.pending.append((name, bytes(data), source))
+                return
+            log_time = self.clock_ns
+        self.bag.write(name, data, log_time, log_time if source is None else source)
+
+    def close(self) -> dict[str, int]:
+        """Write what is held, finish the file; returns the per-topic counts."""
+        if self.pending:  # the clock never started: header stamps are the best time we have
+            for name, payload, source in sorted(self.pending, key=lambda p: p[2] or 0):
+                self.bag.write(name, payload, source or 0, source or 0)
+            self.pending.clear()
+        self.bag.close(custom_data={'recorder': 'robbit_bringup/recorder'})
+        return self.bag.counts()
+
+
+def main(args=None) -> int:
+    """Spin until SIGINT/SIGTERM, drain what already arrived, finish the file.
+
+    rclpy's own signal handlers would shut the context down at once and drop the samples still
+    queued in the subscriptions; here a signal only ends the loop, the queues are drained, and
+    the file is finished before shutdown.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda signum, frame: stop.append(signum))
+    node = None
+    status = 0
+    try:
+        node = Recorder()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        # Drain: keep taking until nothing arrived for 0.1 s (at most 3 s).
+        deadline = time.monotonic() + 3.0
+        last, quiet_since = -1, time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - quiet_since < 0.1:
+            executor.spin_once(timeout_sec=0.02)
+            if node.received != last:
+                last, quiet_since = node.received, time.monotonic()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (FileExistsError, OSError, ValueError) as error:
+        print(f'recorder: {error}', file=sys.stderr)
+        status = 1
+    finally:
+        if node is not None:
+            counts = node.close()
+            total = sum(counts.values())
+            listing = ', '.join(f'{t} {n}' for t, n in sorted(counts.items())) or 'no topics'
+            node.get_logger().info(f'wrote {total} messages to {node.bag.path}: {listing}')
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
