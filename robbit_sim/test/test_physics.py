@@ -349,7 +349,7 @@ def test_contact_solver_satisfies_the_contact_laws(cn, ct, g, mu):
     Gnn, Gtt, Gnt = a, b, r * math.sqrt(a * b)  # any symmetric positive definite G
     ln, lt, fb = solve_contact(np.array([cn]), np.array([ct]), Gnn, Gnt, Gtt, mu, np.array([True]))
     ln, lt = ln[0], lt[0]
-    assert not fb[0]
+    assert fb is None
     cn_p = cn + Gnn * ln + Gnt * lt
     ct_p = ct + Gnt * ln + Gtt * lt
     tol = 1e-9 * (1 + abs(cn) + abs(ct))

@@ -28,8 +28,8 @@ The same code steps 1 or N robots: every state is a numpy array over the batch.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,8 +38,7 @@ from .params import RobotParams
 from .shape import OffCentredDisc
 
 
-@dataclass(frozen=True)
-class StepInfo:
+class StepInfo(NamedTuple):
     """What happened in the last step, one entry per robot.
 
     normal_impulse, tangential_impulse [N·s]: contact impulses Λ_n ≥ 0 and Λ_t (along +x).
@@ -85,6 +84,7 @@ class Simulator:
         self._lock_share = p.flywheel_inertia / (p.body_inertia + p.flywheel_inertia)
         self._th_gain = 1.0 / p.body_inertia + 1.0 / p.flywheel_inertia
         self._g = p.gravity
+        self._hg = p.dt * p.gravity
         self._mu = p.friction
         self._servo = p.brake_model == 'servo'
         self._pin_pitch = 2.0 * math.pi / p.brake_pins
@@ -93,12 +93,19 @@ class Simulator:
         # state: rows are coordinates, so each coordinate is one contiguous array
         self._q = np.zeros((4, self.n))
         self._u = np.zeros((4, self.n))
+        self._y, self._phi, self._th = self._q[1], self._q[2], self._q[3]  # views, fixed
+        self._rows_u = tuple(self._u)
         self._prev_brake = np.zeros(self.n, dtype=bool)
         self._plate = np.zeros(self.n, dtype=np.int64)  # servo plate, steps towards closed
         self._blocking = np.zeros(self.n, dtype=bool)  # plate in the pins' path
         self._locked = np.zeros(self.n, dtype=bool)  # a pin rests against the plate
         self._steps = 0
         self.solver_fallbacks = 0
+        # read-only "nothing happened" arrays shared by the steps without a lock
+        self._no_lock = np.zeros(self.n, dtype=bool)
+        self._zero_impulse = np.zeros(self.n)
+        self._no_lock.flags.writeable = False
+        self._zero_impulse.flags.writeable = False
         self.reset()
 
     # -- state ---------------------------------------------------------------------------------
@@ -181,23 +188,32 @@ class Simulator:
         h = self._h
         torque = np.asarray(torque, dtype=float)
         brake = np.asarray(brake, dtype=bool)
-        _x, y, phi, th = self._q
-        xd, yd, phid, thd = self._u
+        q, u = self._q, self._u
+        y, phi, th = self._y, self._phi, self._th
+        xd, yd, phid, thd = self._rows_u
 
         # free velocities: gravity and the internal motor torque
         hT = h * torque
-        yd_f = yd - h * self._g
-        phid_f = phid - self._inv_IS * hT
-        thd_f = thd + self._th_gain * hT
+        yd_f = yd - self._hg
+        if hT.ndim == 0 and hT == 0.0:
+            phid_f, thd_f = phid, thd  # nothing to add; saves two array operations
+        else:
+            phid_f = phid - self._inv_IS * hT
+            thd_f = thd + self._th_gain * hT
 
         # which robots have the flywheel locked in this step
         if self._servo:
             lock, snap = self._servo_lock(brake, th, thd_f)
+            any_lock = lock.any()
         else:
-            lock = brake & ~self._prev_brake
-            np.copyto(self._prev_brake, brake)
             snap = None
-        any_lock = lock.any()
+            if not brake.any():  # the common case: no command, nothing to compare
+                lock, any_lock = None, False
+                self._prev_brake[:] = False
+            else:
+                lock = brake & ~self._prev_brake
+                np.copyto(self._prev_brake, brake)
+                any_lock = lock.any()
         if any_lock:
             phid_f = phid_f + np.where(lock, self._lock_share * thd_f, 0.0)
             thd_f = np.where(lock, 0.0, thd_f)
@@ -206,40 +222,37 @@ class Simulator:
         else:
             k_rot = k_th = self._inv_IS
 
-        # contact at the start-of-step configuration
-        sin_phi = np.sin(phi)
-        cos_phi = np.cos(phi)
-        sx, sy = self.shape.support(sin_phi, cos_phi)
+        # contact at the start-of-step configuration: σ, gap, free contact velocity, Delassus
+        sx, sy = self.shape.support(np.sin(phi), np.cos(phi))
         active = y + sy <= 0.0
         cn = yd_f + sx * phid_f
         ct = xd - sy * phid_f
         inv_m = self._inv_m
-        ksx = k_rot * sx
-        Gnn = inv_m + ksx * sx
-        Gnt = -ksx * sy
-        Gtt = inv_m + k_rot * sy * sy
-        ln, lt, fallback = solve_contact(cn, ct, Gnn, Gnt, Gtt, self._mu, active)
-        if fallback.any():
+        Gnn = inv_m + k_rot * (sx * sx)
+        Gtt = inv_m + k_rot * (sy * sy)
+        Gnt = (-k_rot * sx) * sy
+        det = inv_m * (Gnn + Gtt - inv_m)  # = Gnn·Gtt − Gnt², without the cancellation
+        ln, lt, fallback = solve_contact(cn, ct, Gnn, Gnt, Gtt, self._mu, active, det)
+        if fallback is not None:
             self.solver_fallbacks += int(fallback.sum())
 
         # apply impulses, then positions with the new velocities
         tau = sx * ln - sy * lt  # angular impulse of the contact about the CoM
-        u = self._u
         if any_lock:
             omega_R_before = phid + thd
         np.add(xd, inv_m * lt, out=u[0])
         np.add(yd_f, inv_m * ln, out=u[1])
         np.add(phid_f, k_rot * tau, out=u[2])
         np.subtract(thd_f, k_th * tau, out=u[3])
-        self._q += h * u
+        q += h * u
         if snap is not None:
-            np.copyto(self._q[3], snap[1], where=snap[0])
+            np.copyto(q[3], snap[1], where=snap[0])
 
         if any_lock:
             # flywheel: I_R Δω_R = h T + λ_b; the body receives −λ_b
             lock_impulse = np.where(lock, hT - self._I_R * (u[2] + u[3] - omega_R_before), 0.0)
         else:
-            lock_impulse = np.zeros(self.n)
+            lock, lock_impulse = self._no_lock, self._zero_impulse
         self._steps += 1
         self.last = StepInfo(ln, lt, ln > 0.0, lock, lock_impulse)
         return self.last
