@@ -29,6 +29,8 @@ import time
 
 import serial
 
+from .epos2.client import PORT_ERRORS
+
 MAX_LINE = 31           # characters before '\n'; the sketch's buffer is 32 bytes
 SEQ_MODULO = 256
 VERBS = ('B', 'W', 'P', 'Q')
@@ -230,7 +232,7 @@ class ServoLink:
     def close(self) -> None:
         ser, self._serial = self._serial, None
         if ser is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
+            with contextlib.suppress(*PORT_ERRORS):
                 ser.close()
 
     @property
@@ -266,7 +268,7 @@ class ServoLink:
         last = ''
         try:
             self._drain()
-        except (serial.SerialException, OSError) as exc:
+        except PORT_ERRORS as exc:
             self.close()
             raise ServoPortError(f'servo port {self.port} lost: {exc}') from exc
         for attempt in range(1 + self.retries):
@@ -277,7 +279,7 @@ class ServoLink:
             try:
                 self._serial.write(format_command(verb, seq, *args))
                 outcome = self._await_reply(seq, start)
-            except (serial.SerialException, OSError) as exc:
+            except PORT_ERRORS as exc:
                 self.close()
                 raise ServoPortError(f'servo port {self.port} lost: {exc}') from exc
             if isinstance(outcome, ServoReply):

@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections import deque
 import contextlib
 from dataclasses import dataclass, field
+import termios
 import threading
 import time
 
@@ -23,6 +24,9 @@ import serial
 from . import framing
 from .framing import ANSWER_OPCODE, FRAMING_V1, FRAMING_V2, NEG_ACK, OK_ACK
 from .objects import ObjectDef, abort_text, decode, encode
+
+# a dead pty raises termios.error, which is not an OSError
+PORT_ERRORS = (serial.SerialException, OSError, termios.error)
 
 _O = bytes((OK_ACK,))
 _F = bytes((NEG_ACK,))
@@ -129,7 +133,7 @@ class Epos2Client:
         with self._lock:
             ser, self._serial = self._serial, None
             if ser is not None:
-                with contextlib.suppress(serial.SerialException, OSError):
+                with contextlib.suppress(*PORT_ERRORS):
                     ser.close()
 
     def reopen(self) -> None:
@@ -230,7 +234,7 @@ class Epos2Client:
             if self.framing == FRAMING_V2:
                 return self._once_v2(ser, opcode, payload)
             return self._once_v1(ser, opcode, payload)
-        except (serial.SerialException, OSError) as exc:
+        except PORT_ERRORS as exc:
             self.close()
             raise Epos2LinkError(f'EPOS2 port {self.port} lost: {exc}') from exc
 
