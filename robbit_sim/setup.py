@@ -8,7 +8,10 @@ package_name = 'robbit_sim'
 
 # Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
 # as hyphens), the console script of the activated environment (DESIGN.md §6).
-EXECUTABLES = {}
+EXECUTABLES = {
+    'sim_node': 'robbit_sim.sim_node:main',
+    'mocap_node': 'robbit_sim.mocap_node:main',
+}
 
 setup(
     name=package_name,

@@ -1,0 +1,312 @@
+"""`ros2 run robbit_sim mocap_node`: the motion-capture pose source (DESIGN.md §4).
+
+Publishes geometry_msgs/PoseStamped on mocap/pose (sensor-data QoS), frame `world` (x forward,
+y left, z up), stamped at the exposure time of each camera frame. The planar pose maps to
+position (x, 0, y) and the rotation by −φ about the world y axis (mocap_frames).
+
+Backends (parameter `backend`):
+
+- sim: samples the ground truth sim/state at `rate` (250 Hz) exposure instants k/rate (plus a
+  uniform jitter), interpolating linearly between the 1 kHz states; adds white Gaussian
+  position noise per axis and a small random rotation; drops frames in occlusion bursts
+  (Gilbert-Elliott: a burst starts with `dropout_probability` per frame and lasts
+  `dropout_mean_length` frames on average) and isolated frames with `single_frame_loss`; and
+  publishes each frame `latency` after its exposure. Time comes from the sim/state stamps
+  only, and the random generator is seeded, so two runs of the same sim give the same poses.
+  Defaults follow research/hardware_protocols.md §4.2/§4.5.
+- csv: replays a Motive CSV export (motive_csv) with its original timing on the node's clock
+  (sim time when use_sim_time is true), scaled by `replay_rate`: frame i is published at
+  t0 + (t_i − t_first)/replay_rate and stamped with that time, t0 being the first instant the
+  clock is valid. Occluded frames (blank cells) are not published, as a live driver would not.
+
+`SimulatedMocap` is the ROS-free sim backend (tested without ROS).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+import math
+import signal
+
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
+
+from robbit_msgs.msg import RobotState
+
+from .mocap_frames import planar_to_pose, quaternion_multiply, small_rotation_quaternion
+from .motive_csv import read_motive_csv
+from .sim_params import MOCAP_BACKENDS, MOCAP_SPECS, declare_all
+
+NS_PER_S = 1_000_000_000
+
+
+@dataclass
+class MocapFrame:
+    """One pose: exposure time [ns], position [m] (x, y, z), quaternion (x, y, z, w)."""
+
+    stamp_ns: int
+    position: tuple
+    orientation: tuple
+
+
+class SimulatedMocap:
+    """Ground truth in, camera frames out: sampling, noise, dropouts, latency. ROS-free.
+
+    Feed `add_state(stamp_ns, x, y, phi)` with the sim states in time order; it returns the
+    frames whose publication time (exposure + latency) has been reached by that stamp.
+    """
+
+    def __init__(
+        self,
+        rate: float = 250.0,
+        latency: float = 0.006,
+        frame_jitter: float = 0.0001,
+        position_noise_std: float = 0.0002,
+        angle_noise_std: float = 0.00175,
+        dropout_probability: float = 0.002,
+        dropout_mean_length: float = 20.0,
+        single_frame_loss: float = 0.001,
+        seed: int = 0,
+    ) -> None:
+        if not rate > 0.0 or latency < 0.0 or frame_jitter < 0.0 or dropout_mean_length < 1.0:
+            raise ValueError('need rate > 0, latency >= 0, frame_jitter >= 0, mean length >= 1')
+        self.frame_ns = round(NS_PER_S / rate)
+        if frame_jitter * NS_PER_S * 2 >= self.frame_ns:
+            raise ValueError('frame_jitter must be below half a frame period')
+        self.latency_ns = round(latency * NS_PER_S)
+        self.jitter_ns = frame_jitter * NS_PER_S
+        self.position_noise_std = position_noise_std
+        self.angle_noise_std = angle_noise_std
+        self.p_burst = dropout_probability
+        self.p_recover = 1.0 / dropout_mean_length
+        self.single_frame_loss = single_frame_loss
+        self.rng = np.random.default_rng(seed)
+        self.frames = 0  # exposures so far
+        self.dropped = 0
+        self._occluded = False
+        self._previous = None
+        self._next_index = None
+        self._next_exposure = None
+        self._pending: deque[tuple[int, MocapFrame]] = deque()
+
+    def _draw_exposure(self, index: int) -> int:
+        jitter = self.rng.uniform(-self.jitter_ns, self.jitter_ns) if self.jitter_ns else 0.0
+        return index * self.frame_ns + round(jitter)
+
+    def add_state(self, stamp_ns: int, x: float, y: float, phi: float) -> list[MocapFrame]:
+        current = (stamp_ns, x, y, phi)
+        previous = self._previous
+        if previous is not None and stamp_ns < previous[0]:
+            previous = None  # the clock went back (a new sim): start over
+            self._pending.clear()
+        if previous is None or self._next_index is None:
+            self._next_index = -(-stamp_ns // self.frame_ns)  # first exposure at or after now
+            self._next_exposure = self._draw_exposure(self._next_index)
+        self._previous = current
+        while self._next_exposure <= stamp_ns:
+            exposure = self._next_exposure
+            if previous is None or exposure <= previous[0]:
+                sample = current if previous is None else previous
+                planar = sample[1:]
+            else:
+                w = (exposure - previous[0]) / (stamp_ns - previous[0])
+                planar = tuple(a + w * (b - a) for a, b in zip(previous[1:], current[1:]))
+            self._expose(exposure, *planar)
+            self._next_index += 1
+            self._next_exposure = self._draw_exposure(self._next_index)
+        out = []
+        while self._pending and self._pending[0][0] <= stamp_ns:
+            out.append(self._pending.popleft()[1])
+        return out
+
+    def _expose(self, exposure_ns: int, x: float, y: float, phi: float) -> None:
+        self.frames += 1
+        rng = self.rng
+        # draw every random number for every frame so dropouts do not shift the noise stream
+        noise_p = rng.normal(0.0, 1.0, 3) * self.position_noise_std
+        noise_a = rng.normal(0.0, 1.0, 3) * self.angle_noise_std
+        u_burst, u_single = rng.random(2)
+        if self._occluded:
+            self._occluded = u_burst >= self.p_recover
+        else:
+            self._occluded = u_burst < self.p_burst
+        if self._occluded or u_single < self.single_frame_loss:
+            self.dropped += 1
+            return
+        position, q = planar_to_pose(x, y, phi)
+        position = tuple(float(p + n) for p, n in zip(position, noise_p))
+        if self.angle_noise_std > 0.0:
+            q = tuple(float(v) for v in quaternion_multiply(small_rotation_quaternion(noise_a), q))
+        self._pending.append((exposure_ns + self.latency_ns, MocapFrame(exposure_ns, position, q)))
+
+
+def _to_msg(frame: MocapFrame, frame_id: str) -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.frame_id = frame_id
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(frame.stamp_ns, NS_PER_S)
+    p, q = msg.pose.position, msg.pose.orientation
+    p.x, p.y, p.z = frame.position
+    q.x, q.y, q.z, q.w = frame.orientation
+    return msg
+
+
+class MocapNode(Node):
+    def __init__(self) -> None:
+        super().__init__('mocap_node')
+        self._names = {s.name for s in MOCAP_SPECS}
+        self.add_on_set_parameters_callback(self._validate)
+        v = declare_all(self, MOCAP_SPECS)
+        self.frame_id = v['frame_id']
+        self.add_post_set_parameters_callback(self._apply)
+        self.pose_pub = self.create_publisher(PoseStamped, 'mocap/pose', qos_profile_sensor_data)
+        self.published = 0
+        if v['backend'] == 'sim':
+            self.model = SimulatedMocap(
+                v['rate'],
+                v['latency'],
+                v['frame_jitter'],
+                v['position_noise_std'],
+                v['angle_noise_std'],
+                v['dropout_probability'],
+                v['dropout_mean_length'],
+                v['single_frame_loss'],
+                v['seed'],
+            )
+            self.create_subscription(
+                RobotState,
+                'sim/state',
+                self._on_state,
+                QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+            )
+            self.get_logger().info(
+                f'mocap_node: backend sim, {v["rate"]:g} Hz, latency {v["latency"] * 1e3:g} ms, '
+                f'noise {v["position_noise_std"] * 1e3:g} mm / '
+                f'{math.degrees(v["angle_noise_std"]):g} deg, bursts '
+                f'p={v["dropout_probability"]:g} mean {v["dropout_mean_length"]:g} frames, '
+                f'seed {v["seed"]}'
+            )
+        else:
+            if not v['csv_path']:
+                raise ValueError('backend csv needs csv_path')
+            take = read_motive_csv(v['csv_path'], v['length_units'])
+            track = take.world_track(v['rigid_body'], v['up_axis'][0])
+            self.replay_rate = v['replay_rate']
+            self.loop = v['loop']
+            self.track = track
+            self.valid_indices = np.flatnonzero(track.valid)
+            if len(self.valid_indices) == 0:
+                raise ValueError(f'{v["csv_path"]}: rigid body {track.name!r} has no valid frame')
+            self.t_first = float(track.times[0])
+            span = float(track.times[-1] - track.times[0])
+            frame = 1.0 / take.frame_rate if take.frame_rate > 0 else 0.0
+            self.loop_span_ns = round((span + frame) / self.replay_rate * NS_PER_S)
+            self._cursor = 0
+            self._t0_ns = None
+            self._finished = False
+            # finer than the frame period, so each frame goes out within 1 ms of its time
+            self.create_timer(0.001, self._on_replay_tick)
+            self.get_logger().info(
+                f'mocap_node: backend csv, {v["csv_path"]}: rigid body {track.name!r}, '
+                f'{len(track.times)} frames ({len(self.valid_indices)} tracked) at '
+                f'{take.frame_rate:g} Hz, {take.info.get("Length Units", "?")}, up axis '
+                f'{v["up_axis"]}, replay rate {self.replay_rate:g}'
+            )
+
+    def _validate(self, parameters):
+        for p in parameters:
+            if p.name == 'backend' and p.value not in MOCAP_BACKENDS:
+                return SetParametersResult(
+                    successful=False, reason=f'backend must be one of {MOCAP_BACKENDS}'
+                )
+            if p.name == 'up_axis' and p.value not in ('y_up', 'z_up'):
+                return SetParametersResult(
+                    successful=False, reason="up_axis must be 'y_up' or 'z_up'"
+                )
+            if p.name == 'length_units' and p.value not in ('', 'm', 'cm', 'mm'):
+                return SetParametersResult(
+                    successful=False, reason="length_units must be '', 'm', 'cm' or 'mm'"
+                )
+            if p.name == 'frame_id' and not p.value:
+                return SetParametersResult(successful=False, reason='frame_id must not be empty')
+        return SetParametersResult(successful=True)
+
+    def _apply(self, parameters):
+        for p in parameters:
+            if p.name == 'frame_id':
+                self.frame_id = p.value
+
+    # -- sim backend ------------------------------------------------------------------------
+
+    def _on_state(self, msg: RobotState) -> None:
+        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        for frame in self.model.add_state(stamp, msg.x, msg.y, msg.phi):
+            self.pose_pub.publish(_to_msg(frame, self.frame_id))
+            self.published += 1
+
+    # -- csv backend ------------------------------------------------------------------------
+
+    def _on_replay_tick(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if now == 0:
+            return  # sim time not received yet
+        if self._t0_ns is None:
+            self._t0_ns = now
+        track = self.track
+        while not self._finished:
+            if self._cursor >= len(track.times):
+                if not self.loop:
+                    self._finished = True
+                    self.get_logger().info(
+                        f'csv replay finished: {self.published} poses published'
+                    )
+                    return
+                self._cursor = 0
+                self._t0_ns += self.loop_span_ns
+            i = self._cursor
+            due = self._t0_ns + round(
+                (track.times[i] - self.t_first) / self.replay_rate * NS_PER_S
+            )
+            if due > now:
+                return
+            self._cursor += 1
+            if track.valid[i]:
+                frame = MocapFrame(due, tuple(track.positions[i]), tuple(track.quaternions[i]))
+                self.pose_pub.publish(_to_msg(frame, self.frame_id))
+                self.published += 1
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    try:
+        node = MocapNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, OSError, ParameterException) as error:
+        rclpy.logging.get_logger('mocap_node').fatal(f'mocap_node: {error}')
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            dropped = getattr(getattr(node, 'model', None), 'dropped', 0)
+            node.get_logger().info(f'{node.published} poses published, {dropped} frames dropped')
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,550 @@
+"""`ros2 run robbit_sim sim_node`: the simulated robot, standing in for the hardware.
+
+Per control period (1 ms, = the EPOS2 sample period) the node runs `control_period /
+physics.dt` physics steps (5 by default). In each step the EPOS2 model turns the last
+hw/motor/command current into flywheel torque (current loop lag, speed limit) and the servo
+model turns the last hw/servo/command pulse width into a plate angle, whose position drives
+the physics brake level. At the end of the period it publishes, stamped with the sim time of
+the period boundary t_k:
+
+- /clock (rosgraph_msgs/Clock): the only clock of the graph, monotonic; every other node runs
+  with use_sim_time. ~/reset does not rewind it.
+- hw/motor/feedback (HwMotorFeedback, sensor-data QoS): the EPOS2 sample latched at t_k.
+- sim/state (RobotState, reliable depth 10): ground truth at t_k; normal/tangential impulses
+  are summed over the publish interval, brake_locked is true if the flywheel was locked in
+  any step of it, in_contact is the last step's.
+
+Commands are taken in device units only (hw/motor/command: HwMotorCommand.current_ma,
+hw/servo/command: HwServoCommand.pulse_us; both reliable). A current beyond the EPOS2 limit is
+clamped, a pulse outside [servo.pulse_min_us, servo.pulse_max_us] is ignored; both with a
+throttled warning.
+
+Pacing (parameter `pacing`, changeable at run time):
+- realtime: sim time runs at `realtime_factor` times the wall clock (re-anchored when the node
+  falls more than 0.1 s behind, so it never races to catch up);
+- max: no sleeping;
+- lockstep: after publishing period k's feedback (stamp t_k), the node waits until a
+  hw/motor/command whose header.stamp is >= t_k arrives, then steps to t_{k+1}. It publishes
+  the same feedback again every `lockstep_resend_period` while waiting (best-effort loss at
+  start-up) and proceeds after `lockstep_timeout` s of wall time with a warning. Servo
+  commands take effect at the first period boundary after their header.stamp, so their
+  arrival order against the motor command does not matter: two lockstep runs are identical.
+
+`SimulatedHardware` (physics + device models, one period at a time) uses no ROS API; only
+`SimNode` translates messages and parameters to calls on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import signal
+import time
+
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand, RobotState
+
+from .devices import Epos2Model, ServoModel
+from .physics import RobotParams, Simulator
+from .sim_params import (
+    SIM_SPECS,
+    check_sim_values,
+    declare_all,
+    defaults,
+    epos2_from,
+    robot_params_from,
+    servo_from,
+)
+
+NS_PER_S = 1_000_000_000
+_SERVICE_POLL = 0.01  # [s] wall time between executor passes in max and realtime pacing
+
+
+@dataclass
+class PeriodState:
+    """Ground truth at the end of a period plus what happened during the publish interval."""
+
+    x: float
+    y: float
+    phi: float
+    x_dot: float
+    y_dot: float
+    phi_dot: float
+    flywheel_angle: float
+    flywheel_velocity: float
+    in_contact: bool
+    normal_impulse: float
+    tangential_impulse: float
+    brake_locked: bool
+    energy: float
+
+
+class SimulatedHardware:
+    """Physics + EPOS2 + servo for one robot, advanced one control period at a time. ROS-free.
+
+    Time is counted in whole periods (`period_index`) so it never drifts; `reset()` returns
+    the robot to rest without touching the period count (sim time stays monotonic).
+    """
+
+    def __init__(
+        self,
+        params: RobotParams,
+        epos2: Epos2Model,
+        servo: ServoModel,
+        control_period: float = 1e-3,
+    ) -> None:
+        steps = round(control_period / params.dt)
+        if steps < 1 or abs(steps * params.dt - control_period) > 1e-9 * control_period:
+            raise ValueError(
+                f'control_period {control_period} s is not a whole number of dt {params.dt} s'
+            )
+        self.params = params
+        self.steps_per_period = steps
+        self.control_period = control_period
+        self.period_ns = round(control_period * NS_PER_S)
+        self.sim = Simulator(params, n=1)
+        self.epos2 = epos2
+        self.servo = servo
+        self._servo_physics = params.brake_model == 'servo'
+        self._engage_side = servo.engage_pulse_us > servo.release_pulse_us
+        self._midpoint = 0.5 * (servo.engage_pulse_us + servo.release_pulse_us)
+        self.period_index = 0
+        self.resets = 0
+        self._clear_accumulators()
+
+    # -- commands ---------------------------------------------------------------------------
+
+    def command_current(self, current_ma: float) -> str:
+        """Motor current setpoint [mA, motor side]; returns '' or what was wrong with it."""
+        limit = self.epos2.current_limit_ma
+        if not math.isfinite(current_ma):
+            return f'current {current_ma} mA is not finite: ignored'
+        problem = ''
+        if abs(current_ma) > limit:
+            problem = f'current {current_ma} mA beyond the limit +-{limit:g} mA: clamped'
+        self.epos2.command(current_ma)
+        return problem
+
+    def command_pulse(self, pulse_us: float) -> str:
+        """Servo pulse width [µs]; returns '' or why it was ignored."""
+        low, high = self.servo.pulse_min_us, self.servo.pulse_max_us
+        if not (math.isfinite(pulse_us) and low <= pulse_us <= high):
+            return f'pulse width {pulse_us} us outside {low:g}-{high:g} us: ignored'
+        self.servo.command(pulse_us)
+        return ''
+
+    # -- time -------------------------------------------------------------------------------
+
+    @property
+    def time_ns(self) -> int:
+        """Sim time of the current period boundary [ns]."""
+        return self.period_index * self.period_ns
+
+    def _brake_level(self) -> bool:
+        if self._servo_physics:
+            # the physics moves the plate; it needs the side the servo is heading for
+            pulse = self.servo.pulse_us
+            return (pulse > self._midpoint) == self._engage_side
+        return self.servo.blocking
+
+    def advance(self) -> None:
+        """Step the physics over one control period, with the device models in the loop."""
+        sim, epos2, servo = self.sim, self.epos2, self.servo
+        h = self.params.dt
+        expected_samples = epos2.samples_taken + 1
+        for _ in range(self.steps_per_period):
+            q, u = sim.q[0], sim.u[0]
+            torque = epos2.update(h, q[3], u[3])
+            servo.update(h)
+            info = sim.step(torque, self._brake_level())
+            self._normal += info.normal_impulse[0]
+            self._tangential += info.tangential_impulse[0]
+            self._locked |= bool(info.brake_locked[0])
+        if epos2.samples_taken < expected_samples:
+            # the model's float clock ran a hair behind the period boundary: latch now
+            epos2.update(1e-9, sim.q[0, 3], sim.u[0, 3])
+        self.period_index += 1
+
+    def _clear_accumulators(self) -> None:
+        self._normal = 0.0
+        self._tangential = 0.0
+        self._locked = False
+
+    def state(self) -> PeriodState:
+        """Ground truth now; clears the impulse/lock accumulators of the publish interval."""
+        q, u = self.sim.q[0], self.sim.u[0]
+        last = self.sim.last
+        out = PeriodState(
+            float(q[0]),
+            float(q[1]),
+            float(q[2]),
+            float(u[0]),
+            float(u[1]),
+            float(u[2]),
+            float(q[3]),
+            float(u[3]),
+            bool(last.in_contact[0]),
+            float(self._normal),
+            float(self._tangential),
+            bool(self._locked),
+            float(self.sim.energy()[0]),
+        )
+        self._clear_accumulators()
+        return out
+
+    def feedback(self) -> tuple[int, int, int, int]:
+        """EPOS2 sample of the current boundary: (counts, rpm, mA, statusword)."""
+        return self.epos2.sample()
+
+    def reset(self) -> None:
+        """Robot at rest, devices at power-up (zero current, plate open); time unchanged."""
+        self.sim.reset()
+        self.epos2.reset()
+        self.servo.reset()
+        self._clear_accumulators()
+        self.resets += 1
+
+
+def build_hardware(values: dict) -> SimulatedHardware:
+    params = robot_params_from(values)
+    period = values['control_period']
+    return SimulatedHardware(
+        params, epos2_from(values, params.gear_ratio, period), servo_from(values), period
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# ROS node
+
+
+class SimNode(Node):
+    """The hardware stand-in; `run()` is its loop (pacing needs more than a timer)."""
+
+    def __init__(self) -> None:
+        super().__init__('sim_node')
+        self._values = defaults(SIM_SPECS)
+        self._spec_names = set(self._values)
+        # validator first, so a bad YAML fails at start-up with the reason
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._values.update(declare_all(self, SIM_SPECS))
+        problem = check_sim_values(self._values)
+        if problem:
+            raise ValueError(problem)
+        self.hw = build_hardware(self._values)
+        params = self.hw.params
+        if (
+            params.brake_model == 'servo'
+            and abs(params.servo_travel_time - self.hw.servo.travel_time) > params.dt
+        ):
+            self.get_logger().warning(
+                f'physics.servo_travel_time {params.servo_travel_time:.4f} s differs from the '
+                f'servo model travel time {self.hw.servo.travel_time:.4f} s'
+            )
+
+        period = self.hw.control_period
+        self._clock_every = round(1.0 / (period * self._values['clock_publish_rate']))
+        self._state_every = round(1.0 / (period * self._values['state_publish_rate']))
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.clock_pub = self.create_publisher(Clock, '/clock', reliable)
+        self.feedback_pub = self.create_publisher(
+            HwMotorFeedback, 'hw/motor/feedback', qos_profile_sensor_data
+        )
+        self.state_pub = self.create_publisher(RobotState, 'sim/state', reliable)
+        self.motor_sub = self.create_subscription(
+            HwMotorCommand, 'hw/motor/command', self._on_motor_command, reliable
+        )
+        self.servo_sub = self.create_subscription(
+            HwServoCommand, 'hw/servo/command', self._on_servo_command, reliable
+        )
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/start', self._on_start)
+
+        self._running = self._values['autostart']
+        self._command_stamp_ns = -1  # stamp of the newest hw/motor/command
+        self._servo_queue: list[tuple[int, int]] = []  # (stamp ns, pulse), in arrival order
+        self._reset_requested = False
+        self.lockstep_timeouts = 0
+        self.bad_commands = 0
+        self._clock_msg = Clock()
+        self._wall_start = None
+        self._sim_start_ns = 0
+        self._log_wall = None
+        self._log_sim_ns = 0
+        self._anchor = None  # (wall, sim ns) of realtime pacing
+        self._next_service_poll = 0.0
+        self._feedback_msg = HwMotorFeedback()
+        self._state_msg = RobotState()
+        self.get_logger().info(
+            f'sim_node: pacing {self._values["pacing"]}'
+            f' (factor {self._values["realtime_factor"]:g}), control period '
+            f'{period * 1e3:g} ms = {self.hw.steps_per_period} physics steps, brake model '
+            f'{params.brake_model}, /clock {self._values["clock_publish_rate"]:g} Hz, '
+            f'sim/state {self._values["state_publish_rate"]:g} Hz'
+            + ('' if self._running else '; holding at t = 0 until ~/start')
+        )
+
+    # -- parameters -------------------------------------------------------------------------
+
+    def _validate_parameters(self, parameters):
+        changes = {p.name: p.value for p in parameters if p.name in self._spec_names}
+        if not changes:
+            return SetParametersResult(successful=True)  # use_sim_time etc.: not ours
+        candidate = dict(self._values)
+        # during declaration the other parameters may still be undeclared: use their overrides
+        for name, override in getattr(self, '_parameter_overrides', {}).items():
+            if name in self._spec_names and not self.has_parameter(name):
+                candidate[name] = override.value
+        candidate.update(changes)
+        problem = check_sim_values(candidate)
+        return SetParametersResult(successful=not problem, reason=problem)
+
+    def _apply_parameters(self, parameters):
+        for p in parameters:
+            if p.name in self._spec_names:
+                self._values[p.name] = p.value
+                if p.name in ('pacing', 'realtime_factor'):
+                    self._anchor = None
+
+    # -- callbacks --------------------------------------------------------------------------
+
+    def _warn(self, text: str) -> None:
+        self.bad_commands += 1
+        self.get_logger().warning(text, throttle_duration_sec=1.0)
+
+    def _on_motor_command(self, msg) -> None:
+        problem = self.hw.command_current(msg.current_ma)
+        if problem:
+            self._warn(f'hw/motor/command: {problem}')
+        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        self._command_stamp_ns = max(self._command_stamp_ns, stamp)
+
+    def _on_servo_command(self, msg) -> None:
+        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        if stamp > self.hw.time_ns + NS_PER_S:
+            # stamped by a wall clock (no use_sim_time) or from the future: use it now
+            self.get_logger().warning(
+                f'hw/servo/command stamped {stamp / NS_PER_S:.3f} s, more than 1 s after the '
+                f'sim time {self.hw.time_ns / NS_PER_S:.3f} s: applied now',
+                throttle_duration_sec=5.0,
+            )
+            stamp = 0
+        self._servo_queue.append((stamp, int(msg.pulse_us)))
+
+    def _on_reset(self, request, response):
+        # done between periods by the loop, so a reset never lands inside a period
+        self._reset_requested = True
+        response.success = True
+        response.message = (
+            f'robot back at rest at sim time {self.hw.time_ns / NS_PER_S:.3f} s '
+            '(the clock is not rewound)'
+        )
+        return response
+
+    def _on_start(self, request, response):
+        response.success = True
+        response.message = 'already running' if self._running else 'started'
+        self._running = True
+        return response
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def _apply_due_servo_commands(self) -> None:
+        if not self._servo_queue:
+            return
+        now = self.hw.time_ns
+        due = [c for c in self._servo_queue if c[0] < now or c[0] == 0]
+        if not due:
+            return
+        self._servo_queue = [c for c in self._servo_queue if not (c[0] < now or c[0] == 0)]
+        for _, pulse in sorted(due, key=lambda c: c[0]):  # stable: arrival order for ties
+            problem = self.hw.command_pulse(pulse)
+            if problem:
+                self._warn(f'hw/servo/command: {problem}')
+
+    def publish_period(self) -> None:
+        """Publish /clock, feedback and state for the current period boundary."""
+        hw = self.hw
+        t_ns = hw.time_ns
+        sec, nanosec = divmod(t_ns, NS_PER_S)
+        k = hw.period_index
+        if k % self._clock_every == 0:
+            self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = sec, nanosec
+            self.clock_pub.publish(self._clock_msg)
+        counts, rpm, current, statusword = hw.feedback()
+        fb = self._feedback_msg
+        fb.header.stamp.sec, fb.header.stamp.nanosec = sec, nanosec
+        fb.position_counts = int(counts)
+        fb.velocity_rpm = int(rpm)
+        fb.current_ma = int(current)
+        fb.statusword = int(statusword)
+        self.feedback_pub.publish(fb)
+        if k % self._state_every == 0:
+            s = hw.state()
+            msg = self._state_msg
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            msg.x, msg.y, msg.phi = s.x, s.y, s.phi
+            msg.x_dot, msg.y_dot, msg.phi_dot = s.x_dot, s.y_dot, s.phi_dot
+            msg.flywheel_angle, msg.flywheel_velocity = s.flywheel_angle, s.flywheel_velocity
+            msg.in_contact = s.in_contact
+            msg.normal_impulse, msg.tangential_impulse = s.normal_impulse, s.tangential_impulse
+            msg.brake_locked = s.brake_locked
+            msg.energy = s.energy
+            self.state_pub.publish(msg)
+
+    def _wait_lockstep(self, executor) -> None:
+        t_ns = self.hw.time_ns
+        timeout = self._values['lockstep_timeout']
+        resend = self._values['lockstep_resend_period']
+        start = time.monotonic()
+        next_resend = start + resend
+        while self._command_stamp_ns < t_ns:
+            now = time.monotonic()
+            if now - start >= timeout:
+                self.lockstep_timeouts += 1
+                self.get_logger().warning(
+                    f'lockstep: no hw/motor/command stamped {t_ns / NS_PER_S:.3f} s within '
+                    f'{timeout:g} s (publishers: {self.motor_sub.get_publisher_count()}); '
+                    f'proceeding with the last command ({self.lockstep_timeouts} timeouts)',
+                    throttle_duration_sec=5.0,
+                )
+                return
+            if now >= next_resend:
+                self.feedback_pub.publish(self._feedback_msg)
+                next_resend = now + resend
+            executor.spin_once(timeout_sec=max(0.0, min(next_resend, start + timeout) - now))
+            if self._reset_requested or self._values['pacing'] != 'lockstep':
+                return
+
+    def _wait_realtime(self, executor) -> None:
+        factor = self._values['realtime_factor']
+        t_ns = self.hw.time_ns
+        now = time.monotonic()
+        if self._anchor is None or now - self._target_wall(t_ns, factor) > 0.1:
+            self._anchor = (now, t_ns)  # start, a factor change, or too far behind
+        target = self._target_wall(t_ns + self.hw.period_ns, factor)
+        self._poll(executor)
+        remaining = target - time.monotonic()
+        if remaining > 0.0:
+            # block in the executor (commands, services) until the period is due
+            executor.spin_once(timeout_sec=remaining)
+            self._poll(executor)
+            remaining = target - time.monotonic()
+            if remaining > 0.0 and self._anchor is not None:
+                time.sleep(remaining)
+
+    def _poll(self, executor) -> None:
+        """Take waiting commands without a wait set; the executor only every few ms.
+
+        A full executor pass (wait set of every entity, parameter services included) costs
+        about 0.25 ms here, as much as the physics of a period; commands are taken directly
+        each period and services/parameters are served every `_SERVICE_POLL` s of wall time.
+        """
+        for sub in (self.motor_sub, self.servo_sub):
+            while True:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                sub.callback(taken[0])
+        now = time.monotonic()
+        if now >= self._next_service_poll:
+            self._next_service_poll = now + _SERVICE_POLL
+            executor.spin_once(timeout_sec=0.0)
+
+    def _target_wall(self, t_ns: int, factor: float) -> float:
+        wall0, sim0 = self._anchor
+        return wall0 + (t_ns - sim0) / NS_PER_S / factor
+
+    def _log_rtf(self, final: bool = False) -> None:
+        now = time.monotonic()
+        if self._wall_start is None:
+            return
+        period = self._values['rtf_log_period']
+        if not final and (period <= 0.0 or now - self._log_wall < period):
+            return
+        sim_ns = self.hw.time_ns
+        recent = (sim_ns - self._log_sim_ns) / NS_PER_S / max(now - self._log_wall, 1e-9)
+        total = (sim_ns - self._sim_start_ns) / NS_PER_S / max(now - self._wall_start, 1e-9)
+        self.get_logger().info(
+            f'{"final: " if final else ""}sim time {sim_ns / NS_PER_S:.3f} s, real-time factor '
+            f'{recent:.2f} (last {now - self._log_wall:.1f} s), {total:.2f} overall, pacing '
+            f'{self._values["pacing"]}, lockstep timeouts {self.lockstep_timeouts}, bad '
+            f'commands {self.bad_commands}'
+        )
+        self._log_wall, self._log_sim_ns = now, sim_ns
+
+    def run(self, executor, until_sim_time: float | None = None) -> None:
+        """The loop: publish period k, wait per pacing, step to k + 1; until shutdown."""
+        while self.context.ok():
+            if not self._running:
+                executor.spin_once(timeout_sec=0.05)
+                continue
+            if self._wall_start is None:
+                self._wall_start = self._log_wall = time.monotonic()
+                self._sim_start_ns = self._log_sim_ns = self.hw.time_ns
+            if self._reset_requested:
+                self._reset_requested = False
+                self._servo_queue.clear()
+                self.hw.reset()
+                self.get_logger().info(
+                    f'~/reset: robot at rest at sim time {self.hw.time_ns / NS_PER_S:.3f} s'
+                )
+            self._apply_due_servo_commands()
+            self.publish_period()
+            pacing = self._values['pacing']
+            if pacing == 'lockstep':
+                self._poll(executor)
+                self._wait_lockstep(executor)
+            elif pacing == 'realtime':
+                self._wait_realtime(executor)
+            else:
+                self._poll(executor)
+            if self._reset_requested:
+                continue  # publish the rest state at the same boundary first
+            self.hw.advance()
+            self._log_rtf()
+            if until_sim_time is not None and self.hw.time_ns >= until_sim_time * NS_PER_S:
+                return
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(args=None) -> None:
+    # Our own SIGINT/SIGTERM handling: the context stays valid, so the final real-time
+    # factor still reaches the log before shutdown.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    try:
+        node = SimNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as error:
+        rclpy.logging.get_logger('sim_node').fatal(f'sim_node: invalid parameters: {error}')
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            node._log_rtf(final=True)
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
