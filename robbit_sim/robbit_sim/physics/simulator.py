@@ -156,6 +156,11 @@ class Simulator:
         return out
 
     @property
+    def omega_rel(self) -> np.ndarray:
+        """(n,) flywheel speed relative to the body θ̇ [rad/s] (= u[:, 3], a cheap copy)."""
+        return self._u[3].copy()
+
+    @property
     def plate_closed(self) -> np.ndarray:
         """(n,) servo model: the plate is in the pins' path (always False for 'ideal')."""
         return self._blocking.copy()
