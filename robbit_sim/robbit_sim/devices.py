@@ -102,6 +102,7 @@ class Epos2Model:
         self.max_speed_rpm = max_speed_rpm
         self.counts_per_revolution = int(counts_per_revolution)
         self.sample_period = float(sample_period)
+        self._sample_period_ns = max(1, round(sample_period * 1e9))
         self.window_samples = max(1, round(velocity_window / sample_period))
         self.current_noise_ma = float(current_noise_ma)
         self._rng = np.random.default_rng(seed)
@@ -112,7 +113,7 @@ class Epos2Model:
         self.enabled = True
         self.setpoint_ma = 0.0
         self.current_ma = 0.0  # actual current of the loop [mA]
-        self.time = 0.0
+        self._time_ns = 0  # integer clock: sample instants never slip by round-off
         self._samples_taken = 0
         self._counts = deque(maxlen=self.window_samples + 1)
         self._sample = (0, 0, 0, self.statusword)
@@ -156,12 +157,17 @@ class Epos2Model:
             change = min(max(change, -max_change), max_change)
         self.current_ma += change
 
-        self.time += dt
-        # sample instants k·Ts; compare in whole periods so the clock does not drift
-        while (self._samples_taken + 1) * self.sample_period <= self.time + 1e-12:
+        self._time_ns += round(dt * 1e9)
+        # sample instants k·Ts on the integer nanosecond clock
+        while (self._samples_taken + 1) * self._sample_period_ns <= self._time_ns:
             self._samples_taken += 1
             self._latch(theta)
         return self.torque
+
+    @property
+    def time(self) -> float:
+        """Model clock [s] (sum of the update dt, kept in whole nanoseconds)."""
+        return self._time_ns * 1e-9
 
     @property
     def torque(self) -> float:

@@ -169,3 +169,11 @@ def test_servo_rejects_inconsistent_pulses():
         ServoModel(release_pulse_us=1500, engage_pulse_us=1500)
     with pytest.raises(ValueError):
         ServoModel(engage_pulse_us=2500)
+
+
+def test_sample_clock_does_not_slip_over_long_runs():
+    epos = Epos2Model()
+    for _ in range(200_000):  # 40 s of 0.2 ms steps
+        epos.update(DT, 0.0, 0.0)
+    assert epos.samples_taken == 40_000
+    assert epos.time == pytest.approx(40.0, abs=1e-9)
