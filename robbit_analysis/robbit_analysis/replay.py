@@ -1,0 +1,193 @@
+"""``replay BAG [--rate R] [--topics T ...] [--loop] [--wait-for T ...]``: play a bag back.
+
+Publishes every recorded topic (or the chosen ones) as serialized CDR, with the QoS recorded in
+the channel's ``offered_qos_profiles`` (reliable / transient local only when every recorded
+publisher offered it), in log-time order with the original spacing divided by ``--rate``, and
+``/clock`` from the log times (the recorded /clock is not replayed: the generated one replaces
+it, as ``ros2 bag play --clock`` does). Consumers run with ``use_sim_time:=true``.
+``--wait-for`` holds the start until each named topic has a subscriber (e.g. gait_metrics),
+so nothing is published into the void.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import time
+
+os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+
+from mcap.reader import make_reader
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import (
+    QoSDurabilityPolicy,
+    QoSHistoryPolicy,
+    QoSProfile,
+    QoSReliabilityPolicy,
+)
+
+from robbit_analysis.bag import BagError, has_footer
+
+CLOCK_TOPIC = '/clock'
+
+
+def recorded_qos(metadata: dict) -> QoSProfile:
+    """Publisher QoS from a channel's offered_qos_profiles (rosbag2's rule, deep history)."""
+    import yaml
+
+    offers = yaml.safe_load(metadata.get('offered_qos_profiles') or '[]') or []
+    reliable = bool(offers) and all(o.get('reliability') in ('reliable', 1) for o in offers)
+    transient = bool(offers) and all(o.get('durability') in ('transient_local', 1) for o in offers)
+    return QoSProfile(
+        history=QoSHistoryPolicy.KEEP_LAST,
+        depth=1000,  # never overwrite unacknowledged samples of a reliable stream
+        reliability=QoSReliabilityPolicy.RELIABLE
+        if reliable
+        else QoSReliabilityPolicy.BEST_EFFORT,
+        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL
+        if transient
+        else QoSDurabilityPolicy.VOLATILE,
+    )
+
+
+def _message_class(type_name: str):
+    package, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+def check_bag(path) -> None:
+    if not os.path.isfile(path):
+        raise BagError(f'{path}: no such bag')
+    if not has_footer(path):
+        raise BagError(f'{path}: truncated; rewrite it first (robbit_analysis.bag.salvage_file)')
+
+
+class Player:
+    """Publishers for a bag's channels and the paced playback loop."""
+
+    def __init__(self, node, path, topics=None, rate=1.0):
+        from rosgraph_msgs.msg import Clock
+
+        check_bag(path)
+        self.node, self.path, self.rate = node, path, float(rate)
+        self.Clock = Clock
+        with open(path, 'rb') as f:
+            summary = make_reader(f).get_summary()
+        self.publishers = {}
+        for channel in summary.channels.values():
+            if channel.topic == CLOCK_TOPIC:
+                continue
+            if topics and not any(
+                channel.topic == t or channel.topic.endswith('/' + t.lstrip('/')) for t in topics
+            ):
+                continue
+            type_name = summary.schemas[channel.schema_id].name
+            self.publishers[channel.id] = node.create_publisher(
+                _message_class(type_name), channel.topic, recorded_qos(channel.metadata)
+            )
+        self.clock_pub = node.create_publisher(
+            Clock, CLOCK_TOPIC, QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
+        )
+        self.published = 0
+
+    def wait_for_subscribers(self, topics, timeout=60.0) -> bool:
+        wanted = [
+            pub
+            for pub in self.publishers.values()
+            if any(
+                pub.topic_name == t or pub.topic_name.endswith('/' + t.lstrip('/')) for t in topics
+            )
+        ]
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if all(pub.get_subscription_count() > 0 for pub in wanted):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def _publish_clock(self, t_ns: int) -> None:
+        msg = self.Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(t_ns, 1_000_000_000)
+        self.clock_pub.publish(msg)
+
+    def play_once(self) -> None:
+        start_wall = None
+        start_log = None
+        last_clock = None
+        with open(self.path, 'rb') as f:
+            reader = make_reader(f)
+            for _schema, channel, message in reader.iter_messages(log_time_order=True):
+                publisher = self.publishers.get(channel.id)
+                if publisher is None:
+                    continue
+                if start_wall is None:
+                    start_wall, start_log = time.monotonic(), message.log_time
+                target = start_wall + (message.log_time - start_log) * 1e-9 / self.rate
+                delay = target - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)  # pacing to the recorded timeline
+                if last_clock is None or message.log_time > last_clock:
+                    self._publish_clock(message.log_time)
+                    last_clock = message.log_time
+                publisher.publish(message.data)
+                self.published += 1
+
+    def wait_for_acks(self, timeout=5.0) -> None:
+        for pub in [*self.publishers.values(), self.clock_pub]:
+            if pub.qos_profile.reliability == QoSReliabilityPolicy.RELIABLE:
+                pub.wait_for_all_acked(Duration(seconds=timeout))
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    cli = rclpy.utilities.remove_ros_args(['replay', *argv])[1:]
+    parser = argparse.ArgumentParser(prog='replay', description='Play a Robbit bag back.')
+    parser.add_argument('bag', metavar='BAG')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
+    parser.add_argument('--topics', nargs='+', help='only these topics (absolute or relative)')
+    parser.add_argument('--loop', action='store_true', help='start again at the end')
+    parser.add_argument(
+        '--wait-for',
+        nargs='+',
+        default=[],
+        metavar='TOPIC',
+        help='start once each of these topics has a subscriber',
+    )
+    args = parser.parse_args(cli)
+    if not args.rate > 0:
+        parser.error('--rate must be > 0')
+    try:
+        check_bag(args.bag)
+    except BagError as error:
+        print(f'replay: {error}', file=sys.stderr)
+        return 1
+    rclpy.init(args=['replay', *argv])
+    node = rclpy.create_node('replay')
+    status = 0
+    try:
+        player = Player(node, args.bag, args.topics, args.rate)
+        if args.wait_for and not player.wait_for_subscribers(args.wait_for):
+            node.get_logger().warning(f'no subscriber on {args.wait_for}; playing anyway')
+        while True:
+            player.play_once()
+            if not args.loop:
+                break
+        player.wait_for_acks()
+        node.get_logger().info(f'replayed {player.published} messages from {args.bag}')
+    except BagError as error:
+        print(f'replay: {error}', file=sys.stderr)
+        status = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
