@@ -1,0 +1,397 @@
+"""Parameter sweep: many controls run from rest in the batch time-stepper (paper Fig 7).
+
+Every control beta = (T, dzeta_lim) drives one robot of a robbit_sim `Simulator` batch with the
+stack's own control cycle, robbit_control.msi.MsiCycle (the brake_trigger node runs the same
+class with n = 1), under ideal sensing: the cycle sees the exact relative flywheel speed at
+every physics step. After `duration` seconds the last `window` seconds give (DESIGN.md
+section 5): speed = dx/dt of the CoM, impulse_per_distance = sum of brake dzeta / dx,
+hop_frequency = brakes per second, period = mean brake-to-brake stride, gait = period-1 /
+period-2 / irregular from the last strides (2 % tolerance), first_brake_time, and
+flight_fraction = share of the window's steps without ground contact.
+
+Scale: controls are cut into chunks (`chunk_size` robots per Simulator batch); chunks run on
+local processes, or on an existing Dask distributed cluster with `--scheduler tcp://HOST:PORT`.
+Both run the same function on the same chunks, so the results are identical. Each finished
+chunk is written to DIR/chunks/ at once; a re-run with the same configuration skips the
+chunks already there (resume after an interruption).
+
+    robbit-sweep --torque 0.1:0.3:9 --impulse-limit 0.04:0.07:7 --duration 20 --out DIR
+    robbit-sweep --from-fixed-points FP_DIR/fixed_points.csv --every 5 --duration 20 --out DIR
+"""
+
+import argparse
+import csv
+import hashlib
+import json
+import math
+import os
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+from robbit_analysis.theory.cube import cube_lever, cube_speed
+
+SWEEP_COLUMNS = ('torque', 'impulse_limit', 'speed', 'impulse_per_distance', 'hop_frequency',
+                 'period', 'first_brake_time', 'gait', 'flight_fraction')
+GAIT_TOLERANCE = 0.02
+GAIT_STRIDES = 8
+
+
+def parse_range(text, name):
+    """'A' or 'A:B:N' (N >= 1 evenly spaced values from A to B) -> 1-D array."""
+    parts = str(text).split(':')
+    try:
+        if len(parts) == 1:
+            values = np.array([float(parts[0])])
+        elif len(parts) == 3:
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+            if count < 1:
+                raise ValueError
+            values = np.linspace(start, stop, count)
+        else:
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f'{name}: expected A or A:B:N (N a positive integer), got {text!r}') from None
+    if not np.all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f'{name}: values must be finite, got {text!r}')
+    return values
+
+
+def classify_gait(strides, tolerance=GAIT_TOLERANCE, last=GAIT_STRIDES):
+    """'period-1', 'period-2' or 'irregular' from the last brake-to-brake strides [s];
+    'none' with fewer than 4 strides."""
+    s = np.asarray(strides, dtype=float)[-last:]
+    if s.size < 4:
+        return 'none'
+    if np.all(np.abs(s - s.mean()) <= tolerance * s.mean()):
+        return 'period-1'
+    even, odd = s[0::2], s[1::2]
+    if (np.all(np.abs(even - even.mean()) <= tolerance * even.mean())
+            and np.all(np.abs(odd - odd.mean()) <= tolerance * odd.mean())):
+        return 'period-2'
+    return 'irregular'
+
+
+def simulate_chunk(torque, impulse_limit, duration, window, robot=None, hold_time=0.1,
+                   release_delay=0.05, return_events=False):
+    """Run one batch of controls from rest; returns a list of row dicts (SWEEP_COLUMNS).
+
+    torque [N*m], impulse_limit [N*m*s]: equal-length 1-D arrays; duration, window [s];
+    robot: RobotParams field dict. With return_events, also the brake (time, x, dzeta)
+    lists per robot.
+    """
+    from robbit_control.msi import MsiCycle, MsiParams
+    from robbit_sim.physics import RobotParams, Simulator
+
+    params = RobotParams.from_dict(robot or {})
+    torque = np.asarray(torque, dtype=float)
+    limit = np.asarray(impulse_limit, dtype=float)
+    n = torque.size
+    sim = Simulator(params, n)
+    cycle = MsiCycle(MsiParams(torque=torque, impulse_limit=limit, hold_time=hold_time,
+                               release_delay=release_delay,
+                               impulse_gain=params.impulse_gain), n)
+    steps = round(duration / params.dt)
+    window_start = steps - round(min(window, duration) / params.dt)
+    events = [[] for _ in range(n)]
+    airborne = np.zeros(n)
+    x_start = np.zeros(n)
+    for k in range(steps):
+        if k == window_start:
+            x_start = sim.q[:, 0].copy()
+        out = cycle.update(sim.t, sim.u[:, 3])
+        if out.triggered.any():
+            t = sim.t
+            x = sim.q[:, 0]
+            for j in np.flatnonzero(out.triggered):
+                events[j].append((t, float(x[j]), float(out.impulse[j])))
+        info = sim.step(out.torque, out.brake)
+        if k >= window_start:
+            airborne += ~info.in_contact
+    x_end = sim.q[:, 0]
+    t_window = (steps - window_start) * params.dt
+    t_from = window_start * params.dt
+    rows = []
+    for j in range(n):
+        ev = np.array(events[j]).reshape(-1, 3)
+        in_window = ev[ev[:, 0] >= t_from - 1e-12]
+        dx = float(x_end[j] - x_start[j])
+        times = in_window[:, 0]
+        strides = np.diff(times)
+        rows.append(dict(
+            torque=float(torque[j]), impulse_limit=float(limit[j]),
+            speed=dx / t_window,
+            impulse_per_distance=float(in_window[:, 2].sum() / dx) if dx > 0 else math.nan,
+            hop_frequency=len(times) / t_window,
+            period=float(strides.mean()) if strides.size else math.nan,
+            first_brake_time=float(ev[0, 0]) if len(ev) else math.nan,
+            gait=classify_gait(strides),
+            flight_fraction=float(airborne[j]) / (steps - window_start)))
+    if return_events:
+        return rows, events
+    return rows
+
+
+def _run_chunk(task):
+    """Picklable entry point: task = (chunk index, torques, limits, settings dict)."""
+    index, torque, limit, settings = task
+    rows = simulate_chunk(torque, limit, **settings)
+    return index, rows
+
+
+class ChunkStore:
+    """DIR/chunks/: one CSV per finished chunk plus the configuration they belong to."""
+
+    def __init__(self, out_dir, config):
+        self.dir = Path(out_dir) / 'chunks'
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.config = config
+        digest = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
+        manifest = self.dir / 'manifest.json'
+        if manifest.exists():
+            old = json.loads(manifest.read_text())
+            if old.get('digest') != digest:
+                raise SystemExit(
+                    f'{self.dir} holds chunks of a different sweep configuration; use another '
+                    '--out directory or delete it')
+        else:
+            _atomic_write(manifest, json.dumps({'digest': digest, 'config': config},
+                                               indent=1, sort_keys=True))
+
+    def path(self, index):
+        return self.dir / f'chunk-{index:05d}.csv'
+
+    def done(self, index):
+        return self.path(index).exists()
+
+    def write(self, index, rows, columns):
+        text = _rows_to_csv(rows, columns)
+        _atomic_write(self.path(index), text)
+
+    def read(self, index):
+        with open(self.path(index), newline='') as f:
+            return list(csv.DictReader(f))
+
+
+def _atomic_write(path, text):
+    tmp = Path(f'{path}.tmp-{os.getpid()}')
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _rows_to_csv(rows, columns):
+    import io
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(columns), extrasaction='ignore',
+                            lineterminator='\n')
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    return buf.getvalue()
+
+
+def run_sweep(torque, impulse_limit, duration, out_dir, window=10.0, robot=None,
+              chunk_size=64, workers=None, scheduler=None, progress=True, extra=None,
+              hold_time=0.1, release_delay=0.05):
+    """Simulate every control (paired 1-D arrays) and write DIR/sweep.csv; returns
+    (rows, computed chunk indices). extra: dict of per-control columns carried along
+    (e.g. eig_max_abs, takeoff_angle of fixed-point actuations)."""
+    torque = np.asarray(torque, dtype=float).ravel()
+    limit = np.asarray(impulse_limit, dtype=float).ravel()
+    if torque.shape != limit.shape:
+        raise ValueError('torque and impulse_limit must pair up')
+    settings = dict(duration=float(duration), window=float(window), robot=dict(robot or {}),
+                    hold_time=float(hold_time), release_delay=float(release_delay))
+    config = dict(settings, torque=torque.tolist(), impulse_limit=limit.tolist(),
+                  chunk_size=int(chunk_size))
+    store = ChunkStore(out_dir, config)
+    n_chunks = math.ceil(torque.size / chunk_size)
+    tasks = [(i, torque[i * chunk_size:(i + 1) * chunk_size],
+              limit[i * chunk_size:(i + 1) * chunk_size], settings)
+             for i in range(n_chunks) if not store.done(i)]
+    computed = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n_chunks, initial=n_chunks - len(tasks), desc='sweep chunks',
+                   unit='chunk', file=sys.stderr)
+
+    def finished(index, rows):
+        store.write(index, rows, SWEEP_COLUMNS)
+        computed.append(index)
+        if bar:
+            bar.update()
+
+    if tasks and scheduler:
+        from distributed import Client, as_completed
+        with Client(scheduler) as client:
+            futures = client.map(_run_chunk, tasks, pure=False)
+            for future in as_completed(futures):
+                finished(*future.result())
+    elif tasks:
+        workers = workers or min(len(tasks), os.cpu_count() or 1)
+        if workers > 1 and len(tasks) > 1:
+            import multiprocessing
+            with multiprocessing.get_context('spawn').Pool(workers) as pool:
+                for index, rows in pool.imap_unordered(_run_chunk, tasks):
+                    finished(index, rows)
+        else:
+            for task in tasks:
+                finished(*_run_chunk(task))
+    if bar:
+        bar.close()
+    rows = []
+    for i in range(n_chunks):
+        rows.extend(store.read(i))
+    extra = extra or {}
+    columns = list(SWEEP_COLUMNS) + [k for k in extra if k not in SWEEP_COLUMNS]
+    for k, row in enumerate(rows):
+        for name, values in extra.items():
+            row[name] = values[k]
+    _atomic_write(Path(out_dir) / 'sweep.csv', _rows_to_csv(rows, columns))
+    return rows, sorted(computed)
+
+
+def plot_sweep(rows, path, robot=None, title=None):
+    """Fig 7 analogue: speed over impulse per distance, |lambda|max as brightness when the
+    rows carry eig_max_abs, and the cube lines of eq 21 (epsilon = 0 and 0.87)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    from robbit_sim.physics import RobotParams
+
+    params = RobotParams.from_dict(robot or {})
+    speed = np.array([float(r['speed']) for r in rows])
+    ipd = np.array([float(r['impulse_per_distance']) for r in rows])
+    ok = np.isfinite(speed) & np.isfinite(ipd) & (speed > 0) & (ipd > 0)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+    if rows and 'eig_max_abs' in rows[0]:
+        eig = np.array([float(r['eig_max_abs']) for r in rows])
+        sc = ax.scatter(ipd[ok], speed[ok], c=np.clip(eig[ok], 0.5, 1.5), cmap='gray', s=14,
+                        edgecolors='tab:red', linewidths=0.3, vmin=0.5, vmax=1.5)
+        fig.colorbar(sc, ax=ax, label='|λ|max of the fixed point (dark = stable)')
+    else:
+        gait = np.array([r['gait'] for r in rows])
+        for name, colour in (('period-1', 'tab:blue'), ('period-2', 'tab:orange'),
+                             ('irregular', 'tab:gray'), ('none', 'k')):
+            sel = ok & (gait == name)
+            if sel.any():
+                ax.scatter(ipd[sel], speed[sel], s=14, color=colour, label=name)
+    lever = cube_lever(params.radius, params.eccentricity)
+    x = np.geomspace(max(0.05, np.nanmin(ipd[ok]) / 2) if ok.any() else 0.1, 20.0, 200)
+    for eps, style in ((0.0, '-'), (0.87, '--')):
+        ax.plot(x, cube_speed(x, lever=lever, mass=params.mass, inertia=params.body_inertia,
+                              gravity=params.gravity, restitution=eps), style,
+                color='tab:blue', label=f'cube, eq 21, ε = {eps:g}')
+    ax.set_xscale('log')
+    top = np.nanmax(speed[ok]) if ok.any() else 1.0
+    ax.set_ylim(0, 1.3 * top)
+    ax.set_xlabel('impulse per distance dζ/x [N·m·s/m]')
+    ax.set_ylabel('speed over the last window [m/s]')
+    ax.set_title(title or 'Sweep from rest (robbit_sim + MsiCycle)')
+    ax.legend(fontsize=8, loc='upper right')
+    ax.grid(True, which='both', alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _read_fixed_points(path, every, statuses):
+    with open(path, newline='') as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise SystemExit(f'{path}: no rows')
+    angles = sorted({float(r['takeoff_angle']) for r in rows})
+    energies = sorted({float(r['takeoff_energy']) for r in rows})
+    keep_a = set(angles[::every])
+    keep_e = set(energies[::every])
+    chosen = [r for r in rows if float(r['takeoff_angle']) in keep_a
+              and float(r['takeoff_energy']) in keep_e and r['status'] in statuses]
+    return chosen
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(
+        prog='sweep', description='Run many controls from rest in the batch time-stepper '
+        '(robbit_sim + the stack\'s MsiCycle, ideal sensing) and write DIR/sweep.csv and '
+        'DIR/sweep.png (paper Fig 7).')
+    parser.add_argument('--torque', help='torque T [N*m], A or A:B:N')
+    parser.add_argument('--impulse-limit', help='impulse limit dzeta_lim [N*m*s], A or A:B:N')
+    parser.add_argument('--from-fixed-points', metavar='CSV',
+                        help='use the fixed-point actuations of a fixed_points.csv instead '
+                        '(adds eig_max_abs brightness to the plot)')
+    parser.add_argument('--every', type=int, default=1,
+                        help='with --from-fixed-points: every k-th angle and energy')
+    parser.add_argument('--duration', type=float, required=True, help='simulated time [s]')
+    parser.add_argument('--window', type=float, default=10.0,
+                        help='evaluation window at the end of the run [s] (default 10)')
+    parser.add_argument('--out', required=True, help='output directory')
+    parser.add_argument('--scheduler', help='Dask scheduler address tcp://HOST:PORT')
+    parser.add_argument('--workers', type=int, help='local processes (default: all cores)')
+    parser.add_argument('--chunk-size', type=int, default=64,
+                        help='robots per Simulator batch and per result chunk (default 64)')
+    parser.add_argument('--brake-model', choices=('ideal', 'servo'), default='ideal')
+    parser.add_argument('--mass-model', choices=('total', 'body'), default='total')
+    parser.add_argument('--no-plot', action='store_true')
+    parser.add_argument('--no-progress', action='store_true')
+    return parser
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.duration <= 0 or args.window <= 0:
+        parser.error('--duration and --window must be > 0 s')
+    if args.chunk_size < 1 or (args.workers is not None and args.workers < 1):
+        parser.error('--chunk-size and --workers must be >= 1')
+    if args.every < 1:
+        parser.error('--every must be >= 1')
+    if args.scheduler and not args.scheduler.startswith(('tcp://', 'tls://', 'inproc://')):
+        parser.error(f'--scheduler: expected tcp://HOST:PORT, got {args.scheduler!r}')
+    extra = None
+    if args.from_fixed_points:
+        if args.torque or args.impulse_limit:
+            parser.error('--from-fixed-points replaces --torque/--impulse-limit')
+        chosen = _read_fixed_points(args.from_fixed_points, args.every, ('stable', 'unstable'))
+        if not chosen:
+            parser.error(f'{args.from_fixed_points}: no stable or unstable fixed points')
+        torque = np.array([float(r['torque']) for r in chosen])
+        limit = np.array([float(r['impulse_limit']) for r in chosen])
+        extra = {k: [r[k] for r in chosen] for k in ('takeoff_angle', 'takeoff_energy',
+                                                     'eig_max_abs', 'status')}
+    else:
+        if not (args.torque and args.impulse_limit):
+            parser.error('give --torque and --impulse-limit (or --from-fixed-points)')
+        try:
+            t_values = parse_range(args.torque, '--torque')
+            d_values = parse_range(args.impulse_limit, '--impulse-limit')
+        except argparse.ArgumentTypeError as exc:
+            parser.error(str(exc))
+        if np.any(t_values <= 0) or np.any(d_values <= 0):
+            parser.error('torque and impulse limit must be > 0')
+        tt, dd = np.meshgrid(t_values, d_values, indexing='ij')
+        torque, limit = tt.ravel(), dd.ravel()
+    robot = {'brake_model': args.brake_model, 'mass_model': args.mass_model}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    rows, computed = run_sweep(torque, limit, args.duration, out, window=args.window,
+                               robot=robot, chunk_size=args.chunk_size, workers=args.workers,
+                               scheduler=args.scheduler, progress=not args.no_progress,
+                               extra=extra)
+    wall = time.perf_counter() - start
+    print(f'sweep: {len(rows)} controls, {len(computed)} chunk(s) computed, '
+          f'{math.ceil(len(rows) / args.chunk_size) - len(computed)} reused, {wall:.1f} s '
+          f'-> {out / "sweep.csv"}')
+    if not args.no_plot:
+        plot_sweep(rows, out / 'sweep.png', robot=robot)
+        print(f'plot -> {out / "sweep.png"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
