@@ -152,12 +152,13 @@ def steady_tail(strides, gait: str, tolerance: float = GAIT_TOLERANCE) -> int:
     """Index of the first stride of the longest final run that matches the gait pattern."""
     strides = np.asarray(strides, dtype=float)
     n = len(strides)
+    # The reference is the median of the last strides, robust to transient strides among them.
+    last = strides[-GAIT_STRIDES:][::-1]
     if gait == 'period-1':
-        pattern = [float(np.mean(strides[-GAIT_STRIDES:]))]
+        pattern = [float(np.median(last))]
     elif gait == 'period-2':
-        last = strides[-GAIT_STRIDES:]
-        # pattern[j] is the stride expected at index n-1-j (alternating from the end).
-        pattern = [float(np.mean(last[::-1][0::2])), float(np.mean(last[::-1][1::2]))]
+        # pattern[j % 2] is the stride expected at index n-1-j (alternating from the end).
+        pattern = [float(np.median(last[0::2])), float(np.median(last[1::2]))]
     else:
         return n
     first = n
