@@ -11,6 +11,8 @@ package_name = 'robbit_sim'
 EXECUTABLES = {
     'sim_node': 'robbit_sim.sim_node:main',
     'mocap_node': 'robbit_sim.mocap_node:main',
+    'epos2_emulator': 'robbit_sim.emulator_nodes:epos2_main',
+    'servo_emulator': 'robbit_sim.emulator_nodes:servo_main',
 }
 
 setup(

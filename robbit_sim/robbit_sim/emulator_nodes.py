@@ -1,0 +1,141 @@
+"""Device emulator nodes: the EPOS2 and the brake servo's Arduino on pseudo-terminals.
+
+For hardware-in-the-loop runs without the hardware (`stack --hardware emulated`). Each node
+serves its device's serial protocol on a pty (robbit_sim.emulators) and bridges it to the
+sim's device-unit topics, so the sim itself is unchanged:
+
+- `epos2_emulator`: the current setpoint the host writes over the EPOS2 protocol goes to
+  hw/motor/command; the host's feedback reads are served from the latest hw/motor/feedback.
+- `servo_emulator`: the pulse width the emulated Arduino puts on the servo pin goes to
+  hw/servo/command.
+
+`link_path` (parameter) is a stable symlink to the pty, the port name the drivers open.
+Lockstep pacing does not apply here: the serial drivers run at their own cycle rate, so use
+realtime pacing.
+"""
+
+from __future__ import annotations
+
+import threading
+
+from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand
+from robbit_sim.emulators import arduino_emulator, epos2_emulator
+
+COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class _EmulatorNode(Node):
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.declare_parameter(
+            'link_path',
+            '',
+            ParameterDescriptor(
+                description='symlink created to the pty (the port the driver opens); '
+                'empty: only the /dev/pts path is logged',
+                read_only=True,
+            ),
+        )
+        self.link_path = self.get_parameter('link_path').value or None
+
+    def _started(self, device: str, port: str):
+        self.get_logger().info(f'{device} emulator serving {port}')
+
+
+class Epos2EmulatorNode(_EmulatorNode):
+    """EPOS2 over serial <-> hw/motor/command and hw/motor/feedback."""
+
+    def __init__(self):
+        super().__init__('epos2_emulator')
+        self.declare_parameter(
+            'framing',
+            'rs232_v1',
+            ParameterDescriptor(description='rs232_v1 or usb_v2', read_only=True),
+        )
+        self.declare_parameter(
+            'processing_delay',
+            0.0005,
+            ParameterDescriptor(description='drive answer delay per frame [s]', read_only=True),
+        )
+        self._lock = threading.Lock()
+        self._feedback = (0, 0, 0)
+        self._command_pub = self.create_publisher(HwMotorCommand, 'hw/motor/command', COMMAND_QOS)
+        self.create_subscription(
+            HwMotorFeedback, 'hw/motor/feedback', self._on_feedback, qos_profile_sensor_data
+        )
+        self.emulator = epos2_emulator.Epos2Emulator(
+            on_current_setpoint=self._on_current,
+            feedback=self._read_feedback,
+            link=self.link_path,
+            framing_name=self.get_parameter('framing').value,
+            processing_delay=self.get_parameter('processing_delay').value,
+        )
+        self._started('EPOS2', self.emulator.start())
+
+    def _on_feedback(self, msg: HwMotorFeedback):
+        with self._lock:
+            self._feedback = (msg.position_counts, msg.velocity_rpm, msg.current_ma)
+
+    def _read_feedback(self):
+        with self._lock:
+            return self._feedback
+
+    def _on_current(self, current_ma: int):  # emulator thread
+        msg = HwMotorCommand()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.current_ma = int(current_ma)
+        self._command_pub.publish(msg)
+
+    def destroy_node(self):
+        self.emulator.stop()
+        return super().destroy_node()
+
+
+class ServoEmulatorNode(_EmulatorNode):
+    """The brake servo's Arduino over serial -> hw/servo/command."""
+
+    def __init__(self):
+        super().__init__('servo_emulator')
+        self._pub = self.create_publisher(HwServoCommand, 'hw/servo/command', COMMAND_QOS)
+        self.emulator = arduino_emulator.ArduinoEmulator(
+            on_pulse=self._on_pulse, link=self.link_path
+        )
+        self._started('Arduino servo', self.emulator.start())
+
+    def _on_pulse(self, pulse_us: int):  # emulator thread
+        msg = HwServoCommand()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.pulse_us = int(pulse_us)
+        self._pub.publish(msg)
+
+    def destroy_node(self):
+        self.emulator.stop()
+        return super().destroy_node()
+
+
+def _run(node_class, args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_class()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def epos2_main(args=None):
+    _run(Epos2EmulatorNode, args)
+
+
+def servo_main(args=None):
+    _run(ServoEmulatorNode, args)
