@@ -9,6 +9,8 @@ package_name = 'robbit_analysis'
 # Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
 # as hyphens), the console script of the activated environment (DESIGN.md §6).
 EXECUTABLES = {
+    'fixed_points': 'robbit_analysis.fixed_points_cli:main',
+    'sweep': 'robbit_analysis.sweep:main',
     'analyze': 'robbit_analysis.analyze:main',
     'replay': 'robbit_analysis.replay:main',
     'gait_metrics': 'robbit_analysis.gait_metrics:main',

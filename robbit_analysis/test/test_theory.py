@@ -195,3 +195,23 @@ def test_map_agrees_with_the_time_stepper():
     assert np.std(strides) / np.mean(strides) < 0.01          # converged, period-1
     assert np.mean(strides) == pytest.approx(map_period, rel=0.005)
     assert sim_speed == pytest.approx(map_speed, rel=0.04)
+
+
+def test_fixed_points_cli(tmp_path, capsys):
+    from robbit_analysis import fixed_points_cli
+    assert fixed_points_cli.main(['--angle', '-0.6:-0.5:2', '--energy', '0.05:0.3:2',
+                                  '--out', str(tmp_path), '--processes', '1',
+                                  '--no-progress']) == 0
+    grid = fixed_points_cli.read_csv(tmp_path / 'fixed_points.csv')
+    assert grid.status.shape == (2, 2)
+    assert grid.status[1, 1] == 'stable'
+    header = (tmp_path / 'fixed_points.csv').read_text().splitlines()[0].split(',')
+    assert header[:6] == ['takeoff_angle', 'takeoff_energy', 'torque', 'impulse_limit',
+                          'eig_max_abs', 'status']
+    for name in ('fp_torque.png', 'fp_impulse.png', 'fp_stability.png'):
+        assert (tmp_path / name).stat().st_size > 1000
+    with pytest.raises(SystemExit) as exc:
+        fixed_points_cli.main(['--angle', '-0.6:-0.5', '--energy', '0.3', '--out',
+                               str(tmp_path)])
+    assert exc.value.code == 2
+    assert '--angle: expected A or A:B:N' in capsys.readouterr().err
