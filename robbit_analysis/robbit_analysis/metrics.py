@@ -302,14 +302,17 @@ def planar_from_pose(px, pz, qy, qw):
     return np.asarray(px, dtype=float), np.asarray(pz, dtype=float), phi
 
 
-def cycle_segments(t, values: dict, brake_t, first: int = 0, count: int = 10):
-    """Per stride k (brake k to k+1, from index `first`, at most `count`): the cycle progress
-    [%] and each series with x made relative to its value at the stride's brake (Fig 11)."""
+def cycle_segments(t, values: dict, brake_t, first: int = 0, count: int = 10, step: int = 1):
+    """Per control cycle (brake k to k+step: step 2 for a period-2 gait) from brake `first`,
+    at most `count` cycles: the cycle progress [%] and each series, x made relative to its
+    value at the cycle's first brake (Fig 11)."""
     t = np.asarray(t, dtype=float)
     brake_t = np.sort(np.asarray(brake_t, dtype=float))
     segments = []
-    for k in range(first, min(len(brake_t) - 1, first + count)):
-        t0, t1 = brake_t[k], brake_t[k + 1]
+    for k in range(first, len(brake_t) - step, step):
+        if len(segments) >= count:
+            break
+        t0, t1 = brake_t[k], brake_t[k + step]
         sel = (t >= t0) & (t <= t1)
         if np.count_nonzero(sel) < 2:
             continue

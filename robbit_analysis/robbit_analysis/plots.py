@@ -51,10 +51,17 @@ def plot_timeseries(series, figures, path, title: str = '') -> None:
 
 def plot_cycles(series, figures, path, title: str = '', count: int = 10) -> None:
     """Consecutive hops over the cycle progress, after the transient (Fig 11)."""
+    step = 2 if figures.gait == 'period-2' else 1  # one control cycle holds two hops
     first = figures.transient_hops if figures.gait in ('period-1', 'period-2') else 0
-    first = max(first, len(series.brake_t) - 1 - count) if len(series.brake_t) else 0
+    if len(series.brake_t):  # the last `count` cycles after the transient
+        first = max(first, len(series.brake_t) - 1 - step * count)
     segments = cycle_segments(
-        series.t, {'x': series.x, 'y': series.y, 'phi': series.phi}, series.brake_t, first, count
+        series.t,
+        {'x': series.x, 'y': series.y, 'phi': series.phi},
+        series.brake_t,
+        first,
+        count,
+        step,
     )
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 8), constrained_layout=True)
     labels = {'x': 'x − x(brake) [m]', 'y': 'y [m]', 'phi': 'φ [rad]'}
@@ -65,8 +72,9 @@ def plot_cycles(series, figures, path, title: str = '', count: int = 10) -> None
             ax.text(0.5, 0.5, 'fewer than two brakes', transform=ax.transAxes, ha='center')
         ax.set_ylabel(labels[name])
         ax.grid(alpha=0.3)
-    axes[-1].set_xlabel('cycle progress [%] (brake to brake)')
-    axes[0].set_title(title or f'{len(segments)} consecutive hops ({figures.gait})')
+    span = 'brake to brake to brake' if step == 2 else 'brake to brake'
+    axes[-1].set_xlabel(f'cycle progress [%] ({span})')
+    axes[0].set_title(title or f'{len(segments)} consecutive control cycles ({figures.gait})')
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -1,0 +1,190 @@
+"""Recorder benchmark: messages/s and MB/s sustained with nothing dropped, against the stack.
+
+Runs the real recorder executable and a publisher process (this file with `publish`) that sends
+the stack's topic mix at a speed factor of its rates: 1 kHz each of encoder, sim/state,
+hw/motor/feedback, hw/motor/command, motor/torque_setpoint and /clock, 250 Hz mocap/pose,
+100 Hz motor/state, 4 Hz brake/events (≈ 6.35 k msg/s at factor 1). All reliable with deep
+histories so that "sent" is "delivered", except mocap (best effort, as in the stack; its loss
+is reported). For each factor it prints what was sent, what the bag holds, the rates, and
+whether anything was dropped. Usage: python bench/bench_recorder.py [SECONDS] [FACTORS...]
+"""
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RATES = {  # topic: (type, messages per 1 ms step divisor)
+    'encoder': ('robbit_msgs/msg/EncoderState', 1),
+    'sim/state': ('robbit_msgs/msg/RobotState', 1),
+    'hw/motor/feedback': ('robbit_msgs/msg/HwMotorFeedback', 1),
+    'hw/motor/command': ('robbit_msgs/msg/HwMotorCommand', 1),
+    'motor/torque_setpoint': ('robbit_msgs/msg/MotorCommand', 1),
+    'mocap/pose': ('geometry_msgs/msg/PoseStamped', 4),
+    'motor/state': ('robbit_msgs/msg/MotorState', 10),
+    'brake/events': ('robbit_msgs/msg/BrakeEvent', 250),
+}
+STACK_RATE = 1000 * (1 + sum(1 / d for _, d in RATES.values()))  # msg/s incl. /clock
+
+
+def publish(seconds: float, factor: float) -> None:
+    import importlib
+
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.qos import QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
+    from rosgraph_msgs.msg import Clock
+
+    rclpy.init()
+    node = rclpy.create_node('bench_publisher', namespace='/robbit')
+    reliable = QoSProfile(depth=5000, reliability=QoSReliabilityPolicy.RELIABLE)
+    pubs, msgs = {}, {}
+    for topic, (type_name, _) in RATES.items():
+        pkg, kind, name = type_name.split('/')
+        cls = getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+        qos = qos_profile_sensor_data if topic == 'mocap/pose' else reliable
+        pubs[topic], msgs[topic] = node.create_publisher(cls, topic, qos), cls()
+    clock_pub = node.create_publisher(Clock, '/clock', reliable)
+    while not all(p.get_subscription_count() for p in [*pubs.values(), clock_pub]):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    while not any(
+        i.qos_profile.reliability == QoSReliabilityPolicy.RELIABLE
+        for i in node.get_subscriptions_info_by_topic('/clock')
+    ):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    sent = dict.fromkeys([*RATES, '/clock'], 0)
+    steps = int(seconds * 1000)
+    start = time.monotonic()
+    for step in range(steps):
+        target = start + step / (1000.0 * factor)
+        delay = target - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        t_ns = 10**9 + step * 1_000_000
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(t_ns, 10**9)
+        clock_pub.publish(clock)
+        sent['/clock'] += 1
+        for topic, (_, divisor) in RATES.items():
+            if step % divisor == 0:
+                msg = msgs[topic]
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 10**9)
+                pubs[topic].publish(msg)
+                sent[topic] += 1
+    end = time.monotonic()
+    for topic, pub in [*pubs.items(), ('/clock', clock_pub)]:
+        if topic != 'mocap/pose':
+            pub.wait_for_all_acked(Duration(seconds=30))
+    print('RESULT ' + json.dumps({'sent': sent, 'seconds': end - start}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
+    from mcap.reader import make_reader
+
+    sys.path.insert(0, str(ROOT / 'tests'))
+    from robbit_testing import resolve_executable
+
+    bag = workdir / f'bench_{factor:g}.mcap'
+    recorder = subprocess.Popen(
+        [
+            str(resolve_executable('robbit_bringup', 'recorder')),
+            '--ros-args',
+            '-r',
+            '__ns:=/robbit',
+            '-p',
+            f'output:={bag}',
+            '-p',
+            'use_sim_time:=true',
+            '-p',
+            'overwrite:=true',
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    out = subprocess.run(
+        [sys.executable, __file__, 'publish', str(seconds), str(factor)],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=seconds * 20 + 120,
+    )
+    result = json.loads(next(ln for ln in out.stdout.splitlines() if ln.startswith('RESULT '))[7:])
+    recorder.send_signal(signal.SIGINT)
+    recorder.wait(60)
+    counts, payload = {}, 0
+    with open(bag, 'rb') as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            payload += len(message.data)
+    sent = {('/clock' if t == '/clock' else '/robbit/' + t): n for t, n in result['sent'].items()}
+    dropped = {
+        t: n - counts.get(t, 0)
+        for t, n in sent.items()
+        if t != '/robbit/mocap/pose' and counts.get(t, 0) != n
+    }
+    total = sum(counts.values())
+    return {
+        'factor': factor,
+        'offered_rate': sum(sent.values()) / result['seconds'],
+        'recorded': total,
+        'sent': sum(sent.values()),
+        'msg_per_s': total / result['seconds'],
+        'mb_per_s': payload / result['seconds'] / 1e6,
+        'file_mb': bag.stat().st_size / 1e6,
+        'dropped_reliable': dropped,
+        'mocap_loss': sent['/robbit/mocap/pose'] - counts.get('/robbit/mocap/pose', 0),
+    }
+
+
+def claim_domain_id():
+    """A ROS_DOMAIN_ID of its own (lock file, as the test runs do), kept while the bench runs."""
+    import fcntl
+
+    for domain in range(101, 161):
+        handle = open(f'/tmp/robbit-ros-domain-{domain}.lock', 'w')  # noqa: SIM115 - held
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
+        return handle
+    raise RuntimeError('no free ROS_DOMAIN_ID in 101..160')
+
+
+def main() -> None:
+    if sys.argv[1:2] == ['publish']:
+        publish(float(sys.argv[2]), float(sys.argv[3]))
+        return
+    lock = claim_domain_id()  # noqa: F841 - held until exit
+    seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 5.0
+    factors = [float(f) for f in sys.argv[2:]] or [1.0, 2.0, 4.0]
+    print(f'stack rate: {STACK_RATE:.0f} msg/s (factor 1); {seconds:g} s per level')
+    with tempfile.TemporaryDirectory() as tmp:
+        for factor in factors:
+            r = run_level(seconds, factor, pathlib.Path(tmp))
+            verdict = (
+                'nothing dropped'
+                if not r['dropped_reliable']
+                else (f'DROPPED {r["dropped_reliable"]}')
+            )
+            print(
+                f'factor {factor:g}: offered {r["offered_rate"]:.0f} msg/s, recorded '
+                f'{r["recorded"]}/{r["sent"]} = {r["msg_per_s"]:.0f} msg/s, '
+                f'{r["mb_per_s"]:.2f} MB/s payload, file {r["file_mb"]:.2f} MB (zstd), '
+                f'mocap (best effort) lost {r["mocap_loss"]}; {verdict}',
+                flush=True,
+            )
+
+
+if __name__ == '__main__':
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    main()
