@@ -275,6 +275,8 @@ class SimNode(Node):
         self._servo_queue: list[tuple[int, int]] = []  # (stamp ns, pulse), in arrival order
         self._reset_requested = False
         self.lockstep_timeouts = 0
+        self.stale_commands = 0
+        self._controller_seen = False
         self.bad_commands = 0
         self._clock_msg = Clock()
         self._wall_start = None
@@ -318,16 +320,32 @@ class SimNode(Node):
 
     # -- callbacks --------------------------------------------------------------------------
 
-    def _warn(self, text: str) -> None:
+    # one call site per stream: rclpy throttles per call site
+    def _warn_motor(self, text: str) -> None:
         self.bad_commands += 1
-        self.get_logger().warning(text, throttle_duration_sec=1.0)
+        self.get_logger().warning(f'hw/motor/command: {text}', throttle_duration_sec=1.0)
+
+    def _warn_servo(self, text: str) -> None:
+        self.bad_commands += 1
+        self.get_logger().warning(f'hw/servo/command: {text}', throttle_duration_sec=1.0)
 
     def _on_motor_command(self, msg) -> None:
+        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        now = self.hw.time_ns
+        if self._values['pacing'] == 'lockstep' and 0 < stamp != now:
+            # an answer to another period (late after a timeout, or from an earlier run):
+            # applying it would make the run depend on message timing
+            self.stale_commands += 1
+            self.get_logger().warning(
+                f'lockstep: hw/motor/command stamped {stamp / NS_PER_S:.3f} s while at '
+                f'{now / NS_PER_S:.3f} s: ignored ({self.stale_commands} so far)',
+                throttle_duration_sec=5.0,
+            )
+            return
         problem = self.hw.command_current(msg.current_ma)
         if problem:
-            self._warn(f'hw/motor/command: {problem}')
-        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
-        self._command_stamp_ns = max(self._command_stamp_ns, stamp)
+            self._warn_motor(problem)
+        self._command_stamp_ns = stamp
 
     def _on_servo_command(self, msg) -> None:
         stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
@@ -370,7 +388,7 @@ class SimNode(Node):
         for _, pulse in sorted(due, key=lambda c: c[0]):  # stable: arrival order for ties
             problem = self.hw.command_pulse(pulse)
             if problem:
-                self._warn(f'hw/servo/command: {problem}')
+                self._warn_servo(problem)
 
     def publish_period(self) -> None:
         """Publish /clock, feedback and state for the current period boundary."""
@@ -402,13 +420,26 @@ class SimNode(Node):
             msg.energy = s.energy
             self.state_pub.publish(msg)
 
+    def _wait_for_controller(self, executor) -> bool:
+        """Lockstep start-up: hold t = 0 until a controller is connected (True when it is)."""
+        if self.feedback_pub.get_subscription_count() and self.motor_sub.get_publisher_count():
+            self._controller_seen = True
+            return True
+        self.get_logger().info(
+            'lockstep: holding t = 0 until hw/motor/feedback has a subscriber and '
+            'hw/motor/command a publisher',
+            throttle_duration_sec=5.0,
+        )
+        executor.spin_once(timeout_sec=0.05)
+        return False
+
     def _wait_lockstep(self, executor) -> None:
         t_ns = self.hw.time_ns
         timeout = self._values['lockstep_timeout']
         resend = self._values['lockstep_resend_period']
         start = time.monotonic()
         next_resend = start + resend
-        while self._command_stamp_ns < t_ns:
+        while self._command_stamp_ns != t_ns:
             now = time.monotonic()
             if now - start >= timeout:
                 self.lockstep_timeouts += 1
@@ -500,9 +531,15 @@ class SimNode(Node):
                 self.get_logger().info(
                     f'~/reset: robot at rest at sim time {self.hw.time_ns / NS_PER_S:.3f} s'
                 )
+            pacing = self._values['pacing']
+            if (
+                pacing == 'lockstep'
+                and not self._controller_seen
+                and not self._wait_for_controller(executor)
+            ):
+                continue
             self._apply_due_servo_commands()
             self.publish_period()
-            pacing = self._values['pacing']
             if pacing == 'lockstep':
                 self._poll(executor)
                 self._wait_lockstep(executor)
