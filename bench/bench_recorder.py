@@ -166,7 +166,7 @@ def main() -> None:
         return
     lock = claim_domain_id()  # noqa: F841 - held until exit
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 5.0
-    factors = [float(f) for f in sys.argv[2:]] or [1.0, 2.0, 4.0]
+    factors = [float(f) for f in sys.argv[2:]] or [1.0, 2.0, 4.0, 8.0]
     print(f'stack rate: {STACK_RATE:.0f} msg/s (factor 1); {seconds:g} s per level')
     with tempfile.TemporaryDirectory() as tmp:
         for factor in factors:

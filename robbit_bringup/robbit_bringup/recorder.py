@@ -83,6 +83,7 @@ DEFAULT_TOPICS = [
     '/clock',
 ]
 ALL_TOPICS = '*'
+BATCH_TAKE = 200  # messages taken per callback dispatch at most
 _NEVER_RECORDED = ('/rosout', '/parameter_events')
 
 
@@ -345,12 +346,21 @@ class Recorder(Node):
         stamped = self.bag.topics[name]['stamped']
         is_clock = self.sim_time and name == '/clock'
 
+        subscription = None
+
         def on_message(data, info):
             self._on_message(name, data, info, stamped, is_clock)
+            # Take what else is queued on this topic now: one executor dispatch per batch
+            # instead of per message (rclpy's per-callback overhead is what limits the rate).
+            for _ in range(BATCH_TAKE):
+                with subscription.handle:
+                    taken = subscription.handle.take_message(msg_type, True)
+                if taken is None:
+                    break
+                self._on_message(name, taken[0], taken[1], stamped, is_clock)
 
-        self.subscriptions_by_topic[name] = self.create_subscription(
-            msg_type, name, on_message, qos, raw=True
-        )
+        subscription = self.create_subscription(msg_type, name, on_message, qos, raw=True)
+        self.subscriptions_by_topic[name] = subscription
         if is_clock and self._clock_only is not None:
             self.destroy_subscription(self._clock_only)
             self._clock_only = None
