@@ -271,8 +271,8 @@ def plot_sweep(rows, path, robot=None, title=None):
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
     if rows and 'eig_max_abs' in rows[0]:
         eig = np.array([float(r['eig_max_abs']) for r in rows])
-        sc = ax.scatter(ipd[ok], speed[ok], c=np.clip(eig[ok], 0.5, 1.5), cmap='gray', s=14,
-                        edgecolors='tab:red', linewidths=0.3, vmin=0.5, vmax=1.5)
+        sc = ax.scatter(ipd[ok], speed[ok], c=np.clip(eig[ok], 0.7, 1.5), cmap='cividis', s=18,
+                        edgecolors='k', linewidths=0.3, vmin=0.7, vmax=1.5)
         fig.colorbar(sc, ax=ax, label='|λ|max of the fixed point (dark = stable)')
     else:
         gait = np.array([r['gait'] for r in rows])
