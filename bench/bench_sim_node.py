@@ -1,0 +1,306 @@
+"""Benchmark of sim_node in max pacing with every publisher on: real-time factor and its budget.
+
+Prints figures, asserts nothing (target: real-time factor >= 5).
+
+1. The node as its own process (`sim_node`, pacing max), with a subscriber process on /clock,
+   hw/motor/feedback and sim/state (so every publisher really sends) and a constant motor
+   current (the robot rolls, the contact is active). The real-time factor is sim time over
+   wall time, from the /clock stamps the subscriber receives.
+2. The per-period budget, each part timed alone in this process (no profiler overhead):
+   physics steps, device models, state read-out, message filling + publishing, taking
+   commands, an executor pass. The physics-only figure is the ceiling any node could reach
+   with this physics core.
+3. A cProfile of the node's loop in this process, grouped by part (profiler overhead inflates
+   Python-heavy parts; the shares are what matters).
+
+    python bench/bench_sim_node.py [--sim-time 10] [--profile-time 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import fcntl
+import os
+import pathlib
+import pstats
+import random
+import subprocess
+import sys
+import time
+
+SUBSCRIBER = r"""
+import sys, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, RobotState
+rclpy.init()
+node = rclpy.create_node('bench_subscriber', namespace='/robbit')
+counts = {'clock': 0, 'feedback': 0, 'state': 0}
+first = last = None
+def on_clock(msg):
+    global first, last
+    t = msg.clock.sec + msg.clock.nanosec * 1e-9
+    now = time.monotonic()
+    if first is None:
+        first = (t, now)
+    last = (t, now)
+    counts['clock'] += 1
+def count(key):
+    def cb(msg):
+        counts[key] += 1
+    return cb
+reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+node.create_subscription(Clock, '/clock', on_clock, QoSProfile(depth=100))
+node.create_subscription(HwMotorFeedback, 'hw/motor/feedback', count('feedback'),
+                         qos_profile_sensor_data)
+node.create_subscription(RobotState, 'sim/state', count('state'), reliable)
+pub = node.create_publisher(HwMotorCommand, 'hw/motor/command', QoSProfile(depth=1))
+sim_time = float(sys.argv[1])
+while last is None or last[0] - first[0] < sim_time:
+    rclpy.spin_once(node, timeout_sec=0.1)
+    if pub.get_subscription_count():
+        pub.publish(HwMotorCommand(current_ma=1500))
+wall = last[1] - first[1]
+span = last[0] - first[0]
+print(f'RESULT {span:.6f} {wall:.6f} {counts["clock"]} {counts["feedback"]} {counts["state"]}')
+"""
+
+
+def claim_domain() -> None:
+    """A ROS_DOMAIN_ID of our own, with the same lock files as the test runs (conftest.py)."""
+    ids = list(range(101, 200))
+    random.shuffle(ids)
+    for domain in ids:
+        handle = open(f'/tmp/robbit-ros-domain-{domain}.lock', 'w')  # noqa: SIM115 - held
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
+        globals()['_domain_lock'] = handle
+        return
+    raise RuntimeError('no free ROS_DOMAIN_ID')
+
+
+def run_process(sim_time: float) -> dict:
+    from ament_index_python.packages import get_package_prefix
+
+    exe = pathlib.Path(get_package_prefix('robbit_sim'), 'lib', 'robbit_sim', 'sim_node')
+    sub = subprocess.Popen(
+        [sys.executable, '-c', SUBSCRIBER, str(sim_time)], stdout=subprocess.PIPE, text=True
+    )
+    sim = subprocess.Popen(
+        [
+            str(exe),
+            '--ros-args',
+            '-r',
+            '__ns:=/robbit',
+            '-p',
+            'pacing:=max',
+            '-p',
+            'rtf_log_period:=0.0',
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    out, _ = sub.communicate(timeout=600)
+    sim.send_signal(2)
+    log, _ = sim.communicate(timeout=30)
+    line = next(x for x in out.splitlines() if x.startswith('RESULT'))
+    span, wall, clocks, feedback, states = line.split()[1:]
+    final = next((x for x in log.splitlines() if 'final:' in x), '')
+    return {
+        'span': float(span),
+        'wall': float(wall),
+        'clock': int(clocks),
+        'feedback': int(feedback),
+        'state': int(states),
+        'node_log': final.split(']: ', 1)[-1],
+    }
+
+
+def per_call(fn, n: int) -> float:
+    """Mean seconds per call of fn over n calls (after a short warm-up)."""
+    for _ in range(min(200, n)):
+        fn()
+    start = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - start) / n
+
+
+def budget(node, executor) -> list[tuple[str, float]]:
+    """Microseconds per control period for each part, timed alone."""
+    hw = node.hw
+    sim, epos2, servo = hw.sim, hw.epos2, hw.servo
+    steps, h = hw.steps_per_period, hw.params.dt
+    hw.command_current(1500)
+    for _ in range(300):
+        hw.advance()  # rolling, in contact
+    q, u = sim.q[0], sim.u[0]
+    parts = [
+        ('physics: Simulator.step x5', steps * per_call(lambda: sim.step(0.19, False), 3000)),
+        (
+            'devices: EPOS2 + servo update x5',
+            steps * per_call(lambda: (epos2.update(h, q[3], u[3]), servo.update(h)), 3000),
+        ),
+        (
+            'state read-out: sim.q/sim.u x5 + energy',
+            steps * per_call(lambda: (sim.q, sim.u), 3000) + per_call(sim.energy, 3000),
+        ),
+    ]
+    whole = per_call(hw.advance, 1000)
+    parts.append(('  = SimulatedHardware.advance (measured whole)', whole))
+    parts.append(
+        (
+            'publish: /clock + feedback + sim/state (fill + send)',
+            per_call(node.publish_period, 2000),
+        )
+    )
+    node._next_service_poll = float('inf')  # take commands only
+    parts.append(
+        (
+            'take commands (2 subscriptions, no wait set)',
+            per_call(lambda: node._poll(executor), 2000),
+        )
+    )
+    parts.append(
+        (
+            'executor pass spin_once(0) (every 10 ms in max pacing)',
+            per_call(lambda: executor.spin_once(timeout_sec=0.0), 500),
+        )
+    )
+    node._next_service_poll = 0.0
+    return [(name, seconds * 1e6) for name, seconds in parts]
+
+
+GROUPS = (
+    ('physics', ('physics/',)),
+    ('devices', ('devices.py',)),
+    ('rclpy publish', ('publisher.py', "method 'publish'", 'pybind11.publish')),
+    (
+        'rclpy executor / take',
+        (
+            'executors.py',
+            'pybind11.wait',
+            'take_message',
+            'waitable.py',
+            'callback_groups.py',
+            'contextlib',
+            'event_handler.py',
+            'subscription.py',
+            'timer.py',
+            'guard_condition.py',
+        ),
+    ),
+    ('message classes', ('/msg/_',)),
+    ('sim_node', ('sim_node.py',)),
+)
+
+
+def profile(node, executor, seconds: float) -> None:
+    start_ns = node.hw.time_ns
+    prof = cProfile.Profile()
+    wall = time.perf_counter()
+    prof.enable()
+    node.run(executor, until_sim_time=start_ns / 1e9 + seconds)
+    prof.disable()
+    wall = time.perf_counter() - wall
+    stats = pstats.Stats(prof)
+    totals = {name: 0.0 for name, _ in GROUPS}
+    totals['other'] = 0.0
+    for (filename, _, func), (_, _, tottime, _, _) in stats.stats.items():
+        key = f'{filename}:{func}'
+        for name, patterns in GROUPS:
+            if any(p in key for p in patterns):
+                totals[name] += tottime
+                break
+        else:
+            totals['other'] += tottime
+    total = sum(totals.values())
+    print(
+        f'\n3. cProfile of the loop, {seconds:g} s sim time in {wall:.2f} s wall '
+        f'(RTF {seconds / wall:.2f} under the profiler), own time by part:'
+    )
+    for name, value in sorted(totals.items(), key=lambda kv: -kv[1]):
+        print(f'   {name:24s} {100 * value / total:5.1f} %')
+    print('   top functions by own time:')
+    stats.sort_stats('tottime')
+    rows = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:8]
+    for (filename, line, func), (_, ncalls, tottime, _, _) in rows:
+        where = f'{pathlib.Path(filename).name}:{line}({func})'
+        print(f'   {1e6 * tottime / ncalls:8.1f} us/call x {ncalls:6d}  {where}')
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--sim-time', type=float, default=10.0)
+    parser.add_argument('--profile-time', type=float, default=2.0)
+    args = parser.parse_args()
+    claim_domain()
+
+    result = run_process(args.sim_time)
+    rtf = result['span'] / result['wall']
+    print(
+        'sim_node benchmark (pacing max, /clock + hw/motor/feedback + sim/state at 1 kHz, '
+        'one subscriber process, motor at 1.5 A)'
+    )
+    print(
+        f'1. separate process: {result["span"]:.2f} s sim in {result["wall"]:.2f} s wall -> '
+        f'real-time factor {rtf:.2f} (target >= 5: '
+        + ('met' if rtf >= 5 else f'missed by a factor {5 / rtf:.2f}')
+        + ')'
+    )
+    print(
+        f'   received {result["clock"]} /clock, {result["feedback"]} feedback, '
+        f'{result["state"]} sim/state (expected ~{round(result["span"] * 1000)} each)'
+    )
+    print(f'   node log: {result["node_log"]}')
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from robbit_sim.sim_node import SimNode
+
+    rclpy.init(
+        args=[
+            '--ros-args',
+            '-r',
+            '__ns:=/robbit_bench',
+            '-p',
+            'pacing:=max',
+            '-p',
+            'rtf_log_period:=0.0',
+        ]
+    )
+    node = SimNode()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    parts = budget(node, executor)
+    per_period = sum(
+        us for name, us in parts if not name.startswith('  ') and 'executor' not in name
+    )
+    per_period += next(us for name, us in parts if 'executor' in name) / 10.0
+    print('\n2. budget per 1 ms control period, each part timed alone [us]:')
+    for name, us in parts:
+        print(f'   {us:8.1f}  {name}')
+    print(
+        f'   {per_period:8.1f}  sum (executor pass amortised over 10 periods) -> '
+        f'RTF ceiling {1000.0 / per_period:.2f}'
+    )
+    physics = parts[0][1]
+    print(
+        f'   physics alone: {physics:.0f} us/period -> RTF ceiling {1000.0 / physics:.2f}; '
+        f'RTF 5 needs <= 200 us per period for everything'
+    )
+    profile(node, executor, args.profile_time)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
