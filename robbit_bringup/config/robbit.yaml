@@ -24,3 +24,72 @@
     window: 10.0                 # [s] sliding window of the figures
     publish_period: 1.0          # [s] sim time
     source: auto                 # auto (mocap/pose if it arrives, else sim/state) | mocap | sim
+
+# sim_node and mocap_node: every parameter (descriptions: robbit_sim/config/*.yaml,
+# `ros2 param describe`); the stack sets pacing and realtime_factor from its flags.
+/robbit/sim_node:
+  ros__parameters:
+    use_sim_time: false                   # the sim is the /clock
+    pacing: 'realtime'                    # (realtime | max | lockstep)
+    realtime_factor: 1.0                  # [1] [0.01, 100]
+    lockstep_timeout: 1.0                 # [s] [0.001, 600]
+    lockstep_resend_period: 0.05          # [s] [0.001, 10]
+    autostart: true
+    control_period: 0.001                 # [s] [0.0001, 0.01]
+    clock_publish_rate: 1000.0            # [Hz] [1, 10000]
+    state_publish_rate: 1000.0            # [Hz] [1, 10000]
+    rtf_log_period: 5.0                   # [s] [0, 3600]
+    physics:
+      radius: 0.2                         # [m] [0.001, 10]
+      eccentricity: 0.1                   # [m] [0.0001, 10]
+      body_mass: 0.974                    # [kg] [0.001, 100]
+      flywheel_mass: 0.431                # [kg] [0.001, 100]
+      body_inertia: 0.003                 # [kg*m^2] [1e-07, 10]
+      flywheel_inertia: 0.0015            # [kg*m^2] [1e-07, 10]
+      gravity: 9.81                       # [m/s^2] [0, 100]
+      friction: 1.0                       # [1] [0, 10]
+      gear_ratio: 2.4                     # [1] [0.01, 1000]
+      dt: 0.0002                          # [s] [1e-06, 0.01]
+      mass_model: 'total'                 # (total | body)
+      brake_model: 'ideal'                # (ideal | servo)
+      servo_travel_time: 0.057            # [s] [0, 1]
+      brake_pins: 3                       # [1] [1, 36]
+    epos2:
+      torque_constant: 0.0534             # [N*m/A] [0.0001, 10]
+      current_limit_ma: 5000.0            # [mA] [0, 50000]
+      current_time_constant: 0.0005       # [s] [0, 0.1]
+      current_slew_rate: 0.0              # [mA/s] [0, 1e+09]
+      max_speed_rpm: 4300.0               # [rpm] [0, 100000]
+      counts_per_revolution: 2000         # [counts] [1, 1048576]
+      velocity_window: 0.005              # [s] [0.0001, 1]
+      current_noise_ma: 0.0               # [mA] [0, 1000]
+      seed: 0                             # [0, 2147483647]
+    servo:
+      release_pulse_us: 1500.0            # [us] [500, 2500]
+      engage_pulse_us: 1600.0             # [us] [500, 2500]
+      pulse_min_us: 1000.0                # [us] [500, 2500]
+      pulse_max_us: 2000.0                # [us] [500, 2500]
+      degrees_per_us: 0.18                # [deg/us] [0.001, 10]
+      speed_deg_per_s: 315.7894736842105  # [deg/s] [1, 10000]
+      frame_period: 0.02                  # [s] [0, 0.1]
+
+/robbit/mocap_node:
+  ros__parameters:
+    use_sim_time: true                    # stamps come from sim/state (backend sim)
+    backend: 'sim'                        # (sim | csv)
+    frame_id: 'world'
+    rate: 250.0                           # [Hz] [1, 2000]
+    latency: 0.006                        # [s] [0, 1]
+    frame_jitter: 0.0001                  # [s] [0, 0.01]
+    position_noise_std: 0.0002            # [m] [0, 0.1]
+    angle_noise_std: 0.00175              # [rad] [0, 0.5]
+    dropout_probability: 0.002            # [1/frame] [0, 1]
+    dropout_mean_length: 20.0             # [frames] [1, 10000]
+    single_frame_loss: 0.001              # [1/frame] [0, 1]
+    seed: 0                               # [0, 2147483647]
+    csv_path: ''
+    rigid_body: ''
+    up_axis: 'y_up'                       # (y_up | z_up)
+    length_units: ''                      # ('' | m | cm | mm)
+    replay_rate: 1.0                      # [1] [0.01, 100]
+    loop: false
