@@ -8,7 +8,10 @@ package_name = 'robbit_control'
 
 # Executable name -> entry point. Each is also installed as `robbit-<name>` (underscores
 # as hyphens), the console script of the activated environment (DESIGN.md §6).
-EXECUTABLES = {}
+EXECUTABLES = {
+    'motor_driver': 'robbit_control.motor_driver:main',
+    'brake_trigger': 'robbit_control.brake_trigger:main',
+}
 
 setup(
     name=package_name,

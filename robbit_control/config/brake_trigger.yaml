@@ -1,0 +1,20 @@
+# brake_trigger defaults (every value as declared in robbit_control/brake_trigger.py).
+# Paper Section V: T = 0.16 N*m, brake at omega_rel = 58 rad/s -> dzeta_lim = 1e-3 * 58.
+/robbit/brake_trigger:
+  ros__parameters:
+    use_sim_time: true
+    torque: 0.16                  # charging torque T [N*m] (side: torque_reference)
+    impulse_limit: 0.058          # dzeta_lim [N*m*s]
+    hold_time: 0.1                # torque-off time after a brake [s]
+    release_delay: 0.05           # brake command -> release [s], <= hold_time
+    inertia_body: 0.003           # I_S [kg*m^2]
+    inertia_flywheel: 0.0015      # I_R [kg*m^2]
+    torque_reference: flywheel    # flywheel | motor
+    gear_ratio: 2.4               # used with torque_reference motor (read-only)
+    max_relative_speed: 187.0     # [rad/s]; impulse limits needing more are rejected
+    servo_engage_us: 1750         # servo pulse, brake engaged [us]
+    servo_release_us: 1500        # servo pulse, brake released [us]
+    servo_link: topic             # topic: hw/servo/command (sim node) (read-only)
+    encoder_timeout: 0.02         # stale encoder after this long [s]
+    stale_brake: release          # brake while stale: release | engage
+    enabled: true                 # cycle runs from start-up (~/enable toggles it)

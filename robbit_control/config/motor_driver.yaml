@@ -1,0 +1,15 @@
+# motor_driver defaults (every value as declared in robbit_control/motor_driver.py).
+# Torques are flywheel side unless torque_reference is motor; times are sim time.
+/robbit/motor_driver:
+  ros__parameters:
+    use_sim_time: true
+    transport: topic              # topic: hw/motor/command + hw/motor/feedback (sim node)
+    gear_ratio: 2.4               # motor turns per flywheel turn (read-only)
+    torque_constant: 0.0534       # k_T [N*m/A], EC 60 flat 100 W, motor side (read-only)
+    counts_per_revolution: 2000   # encoder counts per motor revolution (read-only)
+    motor_direction: 1            # +1 / -1 (read-only)
+    torque_reference: flywheel    # side of the gear torque_limit is given on
+    torque_limit: 0.5             # |T| bound [N*m]
+    current_limit: 5.0            # |i| bound [A], motor side (EPOS2 24/5)
+    watchdog_timeout: 0.05        # no setpoint for this long -> zero current [s]
+    state_rate: 100.0             # motor/state rate [Hz] (read-only)

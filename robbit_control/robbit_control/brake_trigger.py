@@ -1,0 +1,411 @@
+"""brake_trigger: the momentum-stored-impulse cycle on the encoder stream (paper II-C, V).
+
+At every ``encoder`` sample the ROS-free :class:`~robbit_control.msi.MsiCycle` decides the
+torque setpoint (``motor/torque_setpoint``) and the brake level; a brake change goes out first
+through the servo link (``hw/servo/command`` pulse width) and on ``brake/command``, and each
+trigger is published as a BrakeEvent on ``brake/events`` (transient local). Every output
+carries the stamp of the encoder sample that caused it, so a trace can follow a sample through
+the graph.
+
+Safety: when no encoder sample came for ``encoder_timeout`` (sim time), the torque goes to
+zero and the brake to ``stale_brake`` (default release: with no speed reading a lock would
+throw an unknown impulse) until samples return; the cycle then restarts with a fresh stance.
+``~/enable`` (std_srvs/SetBool) stops and restarts the cycle.
+"""
+
+from __future__ import annotations
+
+import signal
+
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.duration import Duration
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+from rclpy.signals import SignalHandlerOptions
+from std_srvs.srv import SetBool
+
+from robbit_control.links import PULSE_MAX_US, PULSE_MIN_US, SERVO_LINKS, make_servo_link
+from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
+from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
+from robbit_control.params import check_choices, declare, pending
+from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
+
+STALE_BRAKE_STATES = ('release', 'engage')
+MIN_PULSE_SEPARATION_US = 20
+COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+EVENT_QOS = QoSProfile(
+    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+CYCLE_PARAMETERS = frozenset(
+    (
+        'torque',
+        'impulse_limit',
+        'hold_time',
+        'release_delay',
+        'inertia_body',
+        'inertia_flywheel',
+        'torque_reference',
+        'gear_ratio',
+    )
+)
+
+
+def _stamp_seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+NODE_NAME = 'brake_trigger'
+
+
+class BrakeTrigger(Node):
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self._declare_parameters()
+        self.cycle = MsiCycle(self._msi_params(), n=1)
+        self.enabled = bool(self.get_parameter('enabled').value)
+        self._brake = False  # last brake level sent
+        self._last_sample = None  # node-clock time of the last encoder sample [s]
+        self._stale = False
+        self._setpoint = MotorCommand()
+        self._brake_msg = BrakeCommand()
+
+        self.torque_pub = self.create_publisher(MotorCommand, 'motor/torque_setpoint', COMMAND_QOS)
+        self.brake_pub = self.create_publisher(BrakeCommand, 'brake/command', COMMAND_QOS)
+        self.event_pub = self.create_publisher(BrakeEvent, 'brake/events', EVENT_QOS)
+        value = self.get_parameter
+        self.servo = make_servo_link(
+            value('servo_link').value,
+            self,
+            value('servo_engage_us').value,
+            value('servo_release_us').value,
+        )
+        self.create_subscription(
+            EncoderState, 'encoder', self._on_encoder, qos_profile_sensor_data
+        )
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        # Staleness in sim time: a node-clock timer (DDS deadlines count wall time).
+        self.create_timer(max(0.001, value('encoder_timeout').value / 4.0), self._check_encoder)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        p = self.cycle.params
+        self.get_logger().info(
+            f'T {float(p.torque):g} N*m (flywheel), impulse limit {float(p.impulse_limit):g} '
+            f'N*m*s (at {float(p.trigger_speed):.2f} rad/s), hold {p.hold_time:g} s, release '
+            f'after {p.release_delay:g} s, servo {value("servo_link").value} '
+            f'{value("servo_engage_us").value}/{value("servo_release_us").value} us, '
+            f'{"enabled" if self.enabled else "disabled"}'
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_parameters(self) -> None:
+        declare(
+            self,
+            'torque',
+            0.16,
+            'charging torque T [N*m] (side: torque_reference)',
+            low=0.0,
+            high=5.0,
+        )
+        declare(
+            self,
+            'impulse_limit',
+            0.058,
+            'impulse limit dzeta_lim [N*m*s]; brake when I_S*I_R/(I_S+I_R)*omega_rel >= it',
+            low=1e-4,
+            high=1.0,
+        )
+        declare(self, 'hold_time', 0.1, 'torque-off time after a brake [s]', low=0.0, high=5.0)
+        declare(
+            self,
+            'release_delay',
+            0.05,
+            'time from the brake command to its release [s], <= hold_time',
+            low=0.0,
+            high=5.0,
+        )
+        declare(
+            self,
+            'inertia_body',
+            3e-3,
+            'I_S, body moment of inertia about the CoM [kg*m^2]',
+            low=1e-6,
+            high=10.0,
+        )
+        declare(
+            self,
+            'inertia_flywheel',
+            1.5e-3,
+            'I_R, flywheel moment of inertia [kg*m^2]',
+            low=1e-6,
+            high=10.0,
+        )
+        declare(
+            self,
+            'torque_reference',
+            'flywheel',
+            'side of the gear torque is given on',
+            choices=TORQUE_REFERENCES,
+        )
+        declare(
+            self,
+            'gear_ratio',
+            2.4,
+            'motor turns per flywheel turn (torque_reference motor)',
+            low=0.1,
+            high=100.0,
+            read_only=True,
+        )
+        declare(
+            self,
+            'max_relative_speed',
+            187.0,
+            'highest flywheel speed relative to the body the motor reaches [rad/s] '
+            '(EC 60 flat no-load 4300 rpm / 2.4); a higher trigger speed is rejected',
+            low=1.0,
+            high=10000.0,
+        )
+        declare(
+            self,
+            'servo_engage_us',
+            1750,
+            'servo pulse width with the brake engaged [us]',
+            low=PULSE_MIN_US,
+            high=PULSE_MAX_US,
+        )
+        declare(
+            self,
+            'servo_release_us',
+            1500,
+            'servo pulse width with the brake released [us]',
+            low=PULSE_MIN_US,
+            high=PULSE_MAX_US,
+        )
+        declare(
+            self,
+            'servo_link',
+            'topic',
+            'brake servo link',
+            read_only=True,
+            choices=tuple(SERVO_LINKS),
+        )
+        declare(
+            self,
+            'encoder_timeout',
+            0.02,
+            'no encoder sample for this long [s, sim time]: torque 0, brake to stale_brake',
+            low=0.002,
+            high=10.0,
+        )
+        declare(
+            self,
+            'stale_brake',
+            'release',
+            'brake state while the encoder is stale',
+            choices=STALE_BRAKE_STATES,
+        )
+        declare(self, 'enabled', True, 'run the cycle from start-up (see also ~/enable)')
+
+    def _validate_parameters(self, params) -> SetParametersResult:
+        result = check_choices(
+            params,
+            {
+                'torque_reference': TORQUE_REFERENCES,
+                'servo_link': tuple(SERVO_LINKS),
+                'stale_brake': STALE_BRAKE_STATES,
+            },
+        )
+        if not result.successful:
+            return result
+        get = lambda name: pending(self, params, name)  # noqa: E731
+        engage, release = get('servo_engage_us'), get('servo_release_us')
+        if None not in (engage, release) and abs(engage - release) < MIN_PULSE_SEPARATION_US:
+            return SetParametersResult(
+                successful=False,
+                reason=f'servo_engage_us {engage} and servo_release_us {release} are less than '
+                f'{MIN_PULSE_SEPARATION_US} us apart: the plate would not move',
+            )
+        names = (
+            'torque',
+            'impulse_limit',
+            'hold_time',
+            'release_delay',
+            'inertia_body',
+            'inertia_flywheel',
+            'torque_reference',
+            'gear_ratio',
+        )
+        values = {name: get(name) for name in names}
+        if None in values.values():
+            return SetParametersResult(successful=True)  # checked once all are declared
+        try:
+            msi = self._msi_params(values)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        max_speed = get('max_relative_speed')
+        if max_speed is not None and float(msi.trigger_speed) > max_speed:
+            return SetParametersResult(
+                successful=False,
+                reason=f'impulse_limit {values["impulse_limit"]:g} N*m*s needs a relative speed '
+                f'of {float(msi.trigger_speed):.1f} rad/s > max_relative_speed {max_speed:g} '
+                'rad/s: the brake would never fire',
+            )
+        return SetParametersResult(successful=True)
+
+    def _msi_params(self, values: dict | None = None) -> MsiParams:
+        if values is None:
+            values = {name: self.get_parameter(name).value for name in CYCLE_PARAMETERS}
+        return MsiParams(
+            torque=flywheel_torque(
+                values['torque'], values['torque_reference'], values['gear_ratio']
+            ),
+            impulse_limit=values['impulse_limit'],
+            hold_time=values['hold_time'],
+            release_delay=values['release_delay'],
+            impulse_gain=impulse_gain(values['inertia_body'], values['inertia_flywheel']),
+        )
+
+    def _apply_parameters(self, params) -> None:
+        names = {param.name for param in params}
+        if names & CYCLE_PARAMETERS:
+            self.cycle.params = self._msi_params()
+        if names & {'servo_engage_us', 'servo_release_us'}:
+            self.servo.set_pulse_widths(
+                self.get_parameter('servo_engage_us').value,
+                self.get_parameter('servo_release_us').value,
+            )
+
+    # ------------------------------------------------------------------ cycle
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _set_brake(self, engage: bool, stamp) -> None:
+        """Servo first (it is the latency-critical path), then the SI command."""
+        self.servo.command(engage, stamp)
+        msg = self._brake_msg
+        msg.header.stamp = stamp
+        msg.engage = engage
+        self.brake_pub.publish(msg)
+        self._brake = engage
+
+    def _set_torque(self, torque: float, stamp) -> None:
+        msg = self._setpoint
+        msg.header.stamp = stamp
+        msg.torque = torque
+        self.torque_pub.publish(msg)
+
+    def _on_encoder(self, msg: EncoderState) -> None:
+        stamp = msg.header.stamp
+        t = _stamp_seconds(stamp)
+        now = self._now()
+        if t == 0.0:  # an unstamped source: fall back to the arrival time
+            t = now
+            stamp = self.get_clock().now().to_msg()
+        self._last_sample = now
+        if self._stale:
+            self._stale = False
+            self.cycle.reset(keep_hops=True)
+            self.get_logger().info('encoder samples are back: cycle restarts (charging)')
+        if not self.enabled:
+            if self._brake:
+                self._set_brake(False, stamp)
+            self._set_torque(0.0, stamp)
+            return
+        out = self.cycle.update(t, msg.velocity)
+        brake = bool(out.brake[0])
+        if brake != self._brake:
+            self._set_brake(brake, stamp)
+        self._set_torque(float(out.torque[0]), stamp)
+        if out.triggered[0]:
+            event = BrakeEvent()
+            event.header.stamp = stamp
+            event.hop = int(out.hop[0])
+            event.relative_speed = msg.velocity
+            event.impulse = float(out.impulse[0])
+            event.torque = float(self.cycle.torque[0])
+            event.stance_time = float(out.stance_time[0])
+            self.event_pub.publish(event)
+            self.get_logger().info(
+                f'brake {event.hop}: omega_rel {event.relative_speed:.2f} rad/s, dzeta '
+                f'{event.impulse:.4f} N*m*s, stance {event.stance_time:.3f} s',
+                throttle_duration_sec=1.0,
+            )
+
+    def _check_encoder(self) -> None:
+        if self._last_sample is None:
+            return
+        now = self._now()
+        if now - self._last_sample <= self.get_parameter('encoder_timeout').value:
+            return
+        stamp = self.get_clock().now().to_msg()
+        if not self._stale:
+            self._stale = True
+            self.get_logger().error(
+                f'encoder stale: no sample for {now - self._last_sample:.3f} s; torque 0, '
+                f'brake {self.get_parameter("stale_brake").value}'
+            )
+        safe_brake = self.get_parameter('stale_brake').value == 'engage'
+        if self._brake != safe_brake:
+            self._set_brake(safe_brake, stamp)
+        self._set_torque(0.0, stamp)
+
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response):
+        if request.data and not self.enabled:
+            self.cycle.reset(keep_hops=True)
+        self.enabled = request.data
+        if not self.enabled:
+            stamp = self.get_clock().now().to_msg()
+            if self._brake:
+                self._set_brake(False, stamp)
+            self._set_torque(0.0, stamp)
+        response.success = True
+        response.message = 'cycle enabled' if self.enabled else 'cycle disabled: torque 0'
+        self.get_logger().info(response.message)
+        return response
+
+    def stop(self) -> None:
+        """Torque 0 and brake released before the node goes."""
+        stamp = self.get_clock().now().to_msg()
+        self._set_torque(0.0, stamp)
+        if self._brake:
+            self._set_brake(False, stamp)
+        self.torque_pub.wait_for_all_acked(Duration(seconds=0.3))
+        self.servo.close()
+
+
+def main(args=None) -> None:
+    # Own signal handling so that `finally` still has a context to send torque 0 through.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    node = None
+    try:
+        node = BrakeTrigger()
+        # spin_once with a timeout, not spin(): with rclpy's signal handler off, Ctrl-C is
+        # only raised when the wait returns, and under sim time nothing may wake it.
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except InvalidParameterValueException as exc:
+        # A rejected start-up value (YAML or -p): say why, exit non-zero, no traceback.
+        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
+        raise SystemExit(1) from None
+    finally:
+        if node is not None:
+            if rclpy.ok():
+                node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,84 @@
+"""Servo links: the seam between brake_trigger and the brake servo (DESIGN.md §3).
+
+brake_trigger commands the brake through :class:`ServoLink` only. ``topic``
+(:class:`TopicServoLink`) publishes the servo pulse width on ``hw/servo/command`` to the sim
+node (the emulated Arduino + servo); a serial link to the real Arduino
+(``robbit_control.servo_link``) plugs in later under another name in :data:`SERVO_LINKS`.
+
+Pulse widths are device units [µs] (Parallax standard servo: 1000-2000 µs nominal, 750-2250 µs
+absolute endpoints; research hardware_protocols.md §3.1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from robbit_msgs.msg import HwServoCommand
+
+PULSE_MIN_US = 750
+PULSE_MAX_US = 2250
+
+
+class ServoLink(Protocol):
+    """What brake_trigger needs from the brake actuator."""
+
+    def set_pulse_widths(self, engage_us: int, release_us: int) -> None:
+        """Pulse widths [µs] of the engaged and the released plate."""
+
+    def command(self, engage: bool, stamp=None) -> None:
+        """Engage (True) or release the brake; ``stamp`` (builtin_interfaces/Time) tags it."""
+
+    def close(self) -> None:
+        """Release the link (leaves the servo where it is)."""
+
+
+class TopicServoLink:
+    """HwServoCommand on ``hw/servo/command`` (reliable, depth 1)."""
+
+    def __init__(self, node: Node, engage_us: int, release_us: int) -> None:
+        self._node = node
+        self.set_pulse_widths(engage_us, release_us)
+        self._msg = HwServoCommand()
+        self._pub = node.create_publisher(
+            HwServoCommand,
+            'hw/servo/command',
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
+        )
+
+    def set_pulse_widths(self, engage_us: int, release_us: int) -> None:
+        for name, value in (('engage', engage_us), ('release', release_us)):
+            if not PULSE_MIN_US <= value <= PULSE_MAX_US:
+                raise ValueError(
+                    f'{name} pulse {value} us outside {PULSE_MIN_US}-{PULSE_MAX_US} us'
+                )
+        self.engage_us = int(engage_us)
+        self.release_us = int(release_us)
+
+    def command(self, engage: bool, stamp=None) -> None:
+        msg = self._msg
+        msg.header.stamp = stamp if stamp is not None else self._node.get_clock().now().to_msg()
+        msg.pulse_us = self.engage_us if engage else self.release_us
+        self._pub.publish(msg)
+
+    def close(self) -> None:
+        pass
+
+
+# Link name (the ``servo_link`` parameter) -> factory(node, engage_us, release_us, **options).
+SERVO_LINKS: dict[str, Callable[..., ServoLink]] = {'topic': TopicServoLink}
+
+
+def make_servo_link(
+    kind: str, node: Node, engage_us: int, release_us: int, **options
+) -> ServoLink:
+    try:
+        factory = SERVO_LINKS[kind]
+    except KeyError:
+        raise ValueError(
+            f"unknown servo link '{kind}' (known: {', '.join(SERVO_LINKS)})"
+        ) from None
+    return factory(node, engage_us, release_us, **options)

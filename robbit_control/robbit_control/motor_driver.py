@@ -1,0 +1,291 @@
+"""motor_driver: flywheel torque setpoints in, motor current out; encoder and state back.
+
+Subscribes ``motor/torque_setpoint`` (MotorCommand, N·m flywheel side), commands the motor
+current through a :class:`~robbit_control.transports.MotorTransport` (``topic``:
+``hw/motor/command`` in mA), and turns every feedback sample into ``encoder`` (EncoderState,
+SI flywheel side, relative to the body, stamped with the sample's stamp) and, at
+``state_rate``, ``motor/state``. All decisions (conversion, limits, NaN rejection, sim-time
+watchdog) are in the ROS-free :mod:`robbit_control.motor`.
+"""
+
+from __future__ import annotations
+
+import signal
+
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
+
+from robbit_control.motor import (
+    TORQUE_REFERENCES,
+    MotorController,
+    MotorLimits,
+    MotorModel,
+    flywheel_torque,
+)
+from robbit_control.params import check_choices, declare, pending
+from robbit_control.transports import MOTOR_TRANSPORTS, MotorFeedback, make_motor_transport
+from robbit_msgs.msg import EncoderState, MotorCommand, MotorState
+
+STATUSWORD_FAULT = 0x0008  # CiA 402 statusword bit 3
+
+
+NODE_NAME = 'motor_driver'
+
+
+class MotorDriver(Node):
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self._declare_parameters()
+        self.controller = MotorController(
+            self._model(), self._limits(), self.get_parameter('watchdog_timeout').value
+        )
+        self._current_a = 0.0
+        self._device_fault = ''
+        self._encoder = EncoderState()
+        self.encoder_pub = self.create_publisher(EncoderState, 'encoder', qos_profile_sensor_data)
+        self.state_pub = self.create_publisher(MotorState, 'motor/state', 10)
+        self.transport = make_motor_transport(
+            self.get_parameter('transport').value, self, self._on_feedback
+        )
+        self.create_subscription(
+            MotorCommand,
+            'motor/torque_setpoint',
+            self._on_setpoint,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
+        )
+        # Both timers run on the node clock: sim time when use_sim_time is true.
+        self.create_timer(1.0 / self.get_parameter('state_rate').value, self._publish_state)
+        self.create_timer(0.005, self._check_watchdog)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.get_logger().info(
+            f'transport {self.get_parameter("transport").value}, gear {self._model().gear_ratio}, '
+            f'k_T {self._model().torque_constant} N*m/A, limits '
+            f'{self._limits().torque_limit} N*m / {self._limits().current_limit} A, watchdog '
+            f'{self.controller.watchdog.timeout} s'
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_parameters(self) -> None:
+        declare(
+            self,
+            'transport',
+            'topic',
+            'motor controller link',
+            read_only=True,
+            choices=tuple(MOTOR_TRANSPORTS),
+        )
+        declare(
+            self,
+            'gear_ratio',
+            2.4,
+            'motor turns per flywheel turn',
+            low=0.1,
+            high=100.0,
+            read_only=True,
+        )
+        declare(
+            self,
+            'torque_constant',
+            0.0534,
+            'motor torque constant k_T [N*m/A], motor side',
+            low=1e-4,
+            high=10.0,
+            read_only=True,
+        )
+        declare(
+            self,
+            'counts_per_revolution',
+            2000,
+            'encoder counts per motor revolution (quadrature)',
+            low=1,
+            high=10_000_000,
+            read_only=True,
+        )
+        declare(
+            self,
+            'motor_direction',
+            1,
+            '+1 if positive current spins the flywheel up in +phi, -1 if wired reversed',
+            low=-1,
+            high=1,
+            read_only=True,
+        )
+        declare(
+            self,
+            'torque_reference',
+            'flywheel',
+            'side of the gear torque_limit is given on',
+            choices=TORQUE_REFERENCES,
+        )
+        declare(
+            self,
+            'torque_limit',
+            0.5,
+            'bound on |torque| [N*m] (side: torque_reference)',
+            low=0.0,
+            high=20.0,
+        )
+        declare(
+            self,
+            'current_limit',
+            5.0,
+            'bound on |motor current| [A] (EPOS2 24/5: 5 A)',
+            low=0.0,
+            high=50.0,
+        )
+        declare(
+            self,
+            'watchdog_timeout',
+            0.05,
+            'zero current when no valid setpoint came for this long [s, sim time]',
+            low=0.001,
+            high=10.0,
+        )
+        declare(
+            self,
+            'state_rate',
+            100.0,
+            'motor/state publication rate [Hz, sim time]',
+            low=1.0,
+            high=1000.0,
+            read_only=True,
+        )
+
+    def _validate_parameters(self, params) -> SetParametersResult:
+        result = check_choices(
+            params, {'transport': tuple(MOTOR_TRANSPORTS), 'torque_reference': TORQUE_REFERENCES}
+        )
+        if not result.successful:
+            return result
+        if pending(self, params, 'motor_direction') == 0:
+            return SetParametersResult(successful=False, reason='motor_direction must be +1 or -1')
+        return SetParametersResult(successful=True)
+
+    def _model(self) -> MotorModel:
+        value = self.get_parameter
+        return MotorModel(
+            gear_ratio=value('gear_ratio').value,
+            torque_constant=value('torque_constant').value,
+            counts_per_revolution=value('counts_per_revolution').value,
+            direction=value('motor_direction').value,
+        )
+
+    def _limits(self) -> MotorLimits:
+        value = self.get_parameter
+        return MotorLimits(
+            torque_limit=abs(
+                flywheel_torque(
+                    value('torque_limit').value,
+                    value('torque_reference').value,
+                    value('gear_ratio').value,
+                )
+            ),
+            current_limit=value('current_limit').value,
+        )
+
+    def _apply_parameters(self, params) -> None:
+        self.controller.limits = self._limits()
+        self.controller.watchdog.timeout = self.get_parameter('watchdog_timeout').value
+
+    # ------------------------------------------------------------------ data path
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_setpoint(self, msg: MotorCommand) -> None:
+        controller = self.controller
+        was_tripped = controller.watchdog_tripped
+        command = controller.on_setpoint(self._now(), msg.torque)
+        # The setpoint's stamp (the encoder sample it answers) travels on: end-to-end tracing.
+        self.transport.send(command.current_ma, msg.header.stamp)
+        if command.error:
+            self.get_logger().error(command.error, throttle_duration_sec=1.0)
+        elif command.limited:
+            self.get_logger().warning(
+                f'setpoint {msg.torque:g} N*m clamped by the {command.limited}',
+                throttle_duration_sec=1.0,
+            )
+        if was_tripped and not controller.watchdog_tripped:
+            self.get_logger().info('watchdog recovered: setpoints are back')
+
+    def _on_feedback(self, sample: MotorFeedback) -> None:
+        model = self.controller.model
+        encoder = self._encoder
+        if sample.stamp is not None:
+            encoder.header.stamp = sample.stamp
+        else:
+            encoder.header.stamp = self.get_clock().now().to_msg()
+        encoder.counts = sample.position_counts
+        encoder.position = model.flywheel_position(sample.position_counts)
+        encoder.velocity = model.flywheel_velocity(sample.velocity_rpm)
+        self.encoder_pub.publish(encoder)
+        self._current_a = sample.current_ma * 1e-3
+        self._device_fault = (
+            f'controller fault (statusword 0x{sample.statusword:04X})'
+            if sample.statusword & STATUSWORD_FAULT
+            else ''
+        )
+
+    def _check_watchdog(self) -> None:
+        command = self.controller.on_tick(self._now())
+        if command is not None:
+            self.transport.send(command.current_ma)
+            self.get_logger().error(command.error)
+
+    def _publish_state(self) -> None:
+        controller = self.controller
+        msg = MotorState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.torque_setpoint = controller.torque_setpoint
+        msg.torque_applied = controller.command.torque_applied
+        msg.current = self._current_a
+        msg.enabled = controller.enabled
+        msg.watchdog_tripped = controller.watchdog_tripped
+        msg.fault = '; '.join(
+            f for f in (controller.fault, self._device_fault, self.transport.fault) if f
+        )
+        msg.cycle_rate = self.transport.cycle_rate
+        self.state_pub.publish(msg)
+
+    def stop(self) -> None:
+        """Zero current before the node goes (shutdown, Ctrl-C, SIGTERM)."""
+        self.controller.stop()
+        self.transport.close()
+        self.get_logger().info('zero current commanded on shutdown')
+
+
+def main(args=None) -> None:
+    # rclpy's own SIGINT handler would shut the context down before `finally` could still
+    # publish the zero-current command; take the signals ourselves instead.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    node = None
+    try:
+        node = MotorDriver()
+        # spin_once with a timeout, not spin(): with rclpy's signal handler off, Ctrl-C is
+        # only raised when the wait returns, and under sim time nothing may wake it.
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except InvalidParameterValueException as exc:
+        # A rejected start-up value (YAML or -p): say why, exit non-zero, no traceback.
+        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
+        raise SystemExit(1) from None
+    finally:
+        if node is not None:
+            if rclpy.ok():
+                node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

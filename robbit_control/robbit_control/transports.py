@@ -1,0 +1,131 @@
+"""Motor transports: the seam between motor_driver and the motor controller (DESIGN.md §3).
+
+motor_driver talks to the motor only through :class:`MotorTransport`: it hands over a current
+setpoint in device units and gets feedback samples back through the callback it registered.
+``topic`` (:class:`TopicMotorTransport`) exchanges ``hw/motor/command`` / ``hw/motor/feedback``
+with the sim node; a serial EPOS2 transport (``robbit_control.epos2``) plugs in later under
+another name in :data:`MOTOR_TRANSPORTS`.
+
+Threading contract: ``on_feedback`` may be called from the executor (topic) or from a poll
+thread (serial); the node must not assume either.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+import time
+from typing import NamedTuple, Protocol
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback
+
+
+class MotorFeedback(NamedTuple):
+    """One sample from the motor controller, device units, motor side."""
+
+    position_counts: int  # [counts]
+    velocity_rpm: int  # [rpm]
+    current_ma: int  # [mA]
+    statusword: int  # CiA 402
+    stamp: object = None  # builtin_interfaces/Time of the sample when the transport knows it
+
+
+class MotorTransport(Protocol):
+    """What motor_driver needs from a motor controller link."""
+
+    def send(self, current_ma: int, stamp=None) -> None:
+        """Command a motor current [mA]; ``stamp`` (builtin_interfaces/Time) tags the command."""
+
+    @property
+    def cycle_rate(self) -> float:
+        """Achieved feedback (cycle) rate [Hz], 0 when not measured yet."""
+
+    @property
+    def fault(self) -> str:
+        """'' when the link is healthy, else a short description."""
+
+    def close(self) -> None:
+        """Command zero current (best effort, confirmed when possible) and release the link."""
+
+
+COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class RateMeter:
+    """Rate of events over the last ``window`` arrivals, wall clock [Hz]."""
+
+    def __init__(self, window: int = 200) -> None:
+        self._times: deque[float] = deque(maxlen=window)
+
+    def tick(self) -> None:
+        self._times.append(time.monotonic())
+
+    @property
+    def rate(self) -> float:
+        times = self._times
+        if len(times) < 2 or times[-1] <= times[0]:
+            return 0.0
+        return (len(times) - 1) / (times[-1] - times[0])
+
+
+class TopicMotorTransport:
+    """``hw/motor/command`` out (reliable, depth 1), ``hw/motor/feedback`` in (sensor data)."""
+
+    def __init__(self, node: Node, on_feedback: Callable[[MotorFeedback], None]) -> None:
+        self._node = node
+        self._on_feedback = on_feedback
+        self._rate = RateMeter()
+        self._msg = HwMotorCommand()
+        self._pub = node.create_publisher(HwMotorCommand, 'hw/motor/command', COMMAND_QOS)
+        self._sub = node.create_subscription(
+            HwMotorFeedback, 'hw/motor/feedback', self._feedback, qos_profile_sensor_data
+        )
+
+    def _feedback(self, msg: HwMotorFeedback) -> None:
+        self._rate.tick()
+        self._on_feedback(
+            MotorFeedback(
+                msg.position_counts,
+                msg.velocity_rpm,
+                msg.current_ma,
+                msg.statusword,
+                msg.header.stamp,
+            )
+        )
+
+    def send(self, current_ma: int, stamp=None) -> None:
+        msg = self._msg
+        msg.header.stamp = stamp if stamp is not None else self._node.get_clock().now().to_msg()
+        msg.current_ma = int(current_ma)
+        self._pub.publish(msg)
+
+    @property
+    def cycle_rate(self) -> float:
+        return self._rate.rate
+
+    @property
+    def fault(self) -> str:
+        return ''
+
+    def close(self, timeout: float = 0.5) -> None:
+        """Zero current, waiting (up to ``timeout`` s wall) until the subscribers acked it."""
+        self.send(0)
+        self._pub.wait_for_all_acked(Duration(seconds=timeout))
+
+
+# Transport name (the ``transport`` parameter) -> factory(node, on_feedback, **options).
+MOTOR_TRANSPORTS: dict[str, Callable[..., MotorTransport]] = {'topic': TopicMotorTransport}
+
+
+def make_motor_transport(kind: str, node: Node, on_feedback, **options) -> MotorTransport:
+    try:
+        factory = MOTOR_TRANSPORTS[kind]
+    except KeyError:
+        raise ValueError(
+            f"unknown motor transport '{kind}' (known: {', '.join(MOTOR_TRANSPORTS)})"
+        ) from None
+    return factory(node, on_feedback, **options)
