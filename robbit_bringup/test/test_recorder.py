@@ -364,6 +364,32 @@ def test_kill_9_leaves_a_salvageable_file(ros_processes, tmp_path):
 
 
 @pytest.mark.ros
+def test_every_topic_in_system_time(ros_processes, tmp_path):
+    """topics '*' and use_sim_time false: log_time is rmw's receive time (system clock)."""
+    from rosbags.highlevel import AnyReader
+
+    bag = tmp_path / 'wall.mcap'
+    before = time.time_ns()
+    recorder = start_recorder(ros_processes, bag, use_sim_time=False, topics=["'*'"])
+    publisher, log = start_publisher(tmp_path, '--count', '30')
+    try:
+        sent = json.loads(wait_for_line(log, 'SENT', proc=publisher))
+        assert recorder.stop() == 0
+    finally:
+        stop(publisher)
+    after = time.time_ns()
+    with AnyReader([bag]) as reader:
+        topics = {c.topic for c in reader.connections}
+        assert {'/robbit/' + t for t in TOPICS} | {'/clock'} <= topics
+        assert '/rosout' not in topics
+        counts = dict.fromkeys(topics, 0)
+        for conn, t, _ in reader.messages():
+            counts[conn.topic] += 1
+            assert before < t < after
+    assert counts['/robbit/sim/state'] == sent['sim/state']
+
+
+@pytest.mark.ros
 def test_existing_output_is_refused(ros_processes, tmp_path):
     bag = tmp_path / 'exists.mcap'
     bag.write_bytes(b'keep me')
