@@ -162,7 +162,7 @@ class Watchdog:
         if t < self.last_feed:
             self.last_feed = t
             return False
-        if t - self.last_feed > self.timeout:
+        if t - self.last_feed > self.timeout + 1e-9:  # 1 ns: float noise of sim-time stamps
             self.tripped = True
             return True
         return False

@@ -28,6 +28,9 @@ import numpy as np
 
 CHARGING = 0
 HOLD = 1
+# Time comparisons allow 1 ns: stamps are integer nanoseconds, and t - t_trigger of two
+# stamped float times can land a rounding error short of an exact 0.05 s.
+TIME_EPS = 1e-9
 
 
 def impulse_gain(inertia_body: float, inertia_flywheel: float) -> float:
@@ -193,7 +196,7 @@ class MsiCycle:
         np.copyto(self.t_charge, t, where=np.isnan(self.t_charge))
         since = t - self.t_trigger
         # HOLD over: back to CHARGING with the torque on from this sample.
-        done = (phase == HOLD) & (since >= self._hold)
+        done = (phase == HOLD) & (since >= self._hold - TIME_EPS)
         phase[done] = CHARGING
         self.t_charge[done] = t
         # Trigger: the first sample at or above the limit while charging.
@@ -208,7 +211,7 @@ class MsiCycle:
         holding = phase == HOLD
         return MsiOutput(
             torque=np.where(holding, 0.0, self._torque),
-            brake=fired | (holding & (since < self._release)),
+            brake=fired | (holding & (since < self._release - TIME_EPS)),
             triggered=fired,
             impulse=self.impulse.copy(),
             stance_time=self.stance_time.copy(),

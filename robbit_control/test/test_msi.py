@@ -1,0 +1,141 @@
+"""MSI cycle (robbit_control.msi), plain pytest: timing of trigger, hold, release; validation;
+the vectorised form agrees with n independent scalar cycles."""
+
+import numpy as np
+import pytest
+
+from robbit_control.msi import CHARGING, HOLD, MsiCycle, MsiParams, impulse_gain
+
+GAIN = impulse_gain(3e-3, 1.5e-3)
+DT = 1e-3
+
+
+def test_impulse_gain_is_the_reduced_inertia():
+    assert pytest.approx(1e-3) == GAIN
+    with pytest.raises(ValueError, match='inertia_body'):
+        impulse_gain(0.0, 1.5e-3)
+
+
+@pytest.mark.parametrize(
+    ('kwargs', 'reason'),
+    [
+        ({'impulse_limit': 0.0}, 'impulse_limit must be > 0'),
+        ({'hold_time': -0.1, 'release_delay': 0.0}, 'hold_time'),
+        ({'release_delay': 0.2, 'hold_time': 0.1}, 'brake still locks'),
+        ({'impulse_gain': 0.0}, 'impulse_gain'),
+        ({'torque': float('nan')}, 'torque must be finite'),
+        ({'torque': np.ones(3), 'impulse_limit': np.ones(4) * 0.05}, 'do not broadcast'),
+    ],
+)
+def test_params_reject_impossible_values_with_a_reason(kwargs, reason):
+    with pytest.raises(ValueError, match=reason):
+        MsiParams(**kwargs)
+
+
+def run_ramp(cycle, slope, duration, t0=0.0):
+    """Drive the cycle with ω_rel = slope·(t − t_charge) restarting at 0 after each brake."""
+    outs, omega, times = [], 0.0, t0 + np.arange(0.0, duration, DT)
+    for t in times:
+        out = cycle.update(t, omega)
+        outs.append(out)
+        omega = 0.0 if out.triggered[0] else omega + (slope * DT if out.torque[0] > 0 else 0.0)
+    return times, outs
+
+
+def test_cycle_triggers_at_first_sample_past_the_limit_then_holds_and_releases():
+    p = MsiParams(
+        torque=0.16, impulse_limit=0.058, hold_time=0.1, release_delay=0.05, impulse_gain=GAIN
+    )
+    cycle = MsiCycle(p)
+    omega_at = lambda k: 0.5 * k  # rad/s per sample  # noqa: E731
+    k_lim = int(np.ceil(0.058 / GAIN / 0.5))  # first sample with dζ >= dζ_lim
+    fired_at = None
+    for k in range(k_lim + 1):
+        out = cycle.update(k * DT, omega_at(k))
+        if out.triggered[0]:
+            fired_at = k
+            break
+        assert out.torque[0] == 0.16 and not out.brake[0]
+    assert fired_at == k_lim
+    assert out.brake[0] and out.torque[0] == 0.0 and out.hop[0] == 1
+    assert out.impulse[0] == pytest.approx(GAIN * omega_at(k_lim))
+    assert out.stance_time[0] == pytest.approx(k_lim * DT)
+    t_fire = k_lim * DT
+    levels = []
+    for j in range(1, 121):
+        out = cycle.update(t_fire + j * DT, 0.0)
+        levels.append((j, bool(out.brake[0]), float(out.torque[0]), int(out.phase[0])))
+    # Brake held until release_delay, torque 0 until hold_time, then T again, charging.
+    assert all(b for j, b, _, _ in levels if j * DT < 0.05 - 1e-9)
+    assert not any(b for j, b, _, _ in levels if j * DT >= 0.05 + 1e-9)
+    assert all(tq == 0.0 for j, _, tq, _ in levels if j * DT < 0.1 - 1e-9)
+    assert all(tq == 0.16 and ph == CHARGING for j, _, tq, ph in levels if j * DT > 0.1 + 1e-9)
+
+
+def test_zero_release_delay_still_sends_one_engage_sample():
+    cycle = MsiCycle(
+        MsiParams(impulse_limit=0.01, hold_time=0.0, release_delay=0.0, impulse_gain=GAIN)
+    )
+    out = cycle.update(0.0, 20.0)
+    assert out.triggered[0] and out.brake[0]
+    out = cycle.update(DT, 0.0)
+    assert not out.brake[0] and out.phase[0] == CHARGING
+
+
+def test_stance_time_counts_from_torque_on_after_the_hold():
+    cycle = MsiCycle(
+        MsiParams(impulse_limit=0.05, hold_time=0.1, release_delay=0.05, impulse_gain=GAIN)
+    )
+    times, outs = run_ramp(cycle, slope=500.0, duration=1.0, t0=2.0)
+    fired = [(t, o) for t, o in zip(times, outs) if o.triggered[0]]
+    assert len(fired) >= 3
+    # Ramp 500 rad/s² reaches 50 rad/s after 0.1 s of torque: every stance the same length.
+    stances = [o.stance_time[0] for _, o in fired]
+    assert stances == pytest.approx([stances[0]] * len(stances), abs=1.5 * DT)
+    assert stances[0] == pytest.approx(0.1, abs=1.5 * DT)
+    assert [int(o.hop[0]) for _, o in fired] == list(range(1, len(fired) + 1))
+
+
+def test_reset_and_parameter_swap():
+    cycle = MsiCycle(MsiParams(impulse_limit=0.01, impulse_gain=GAIN))
+    cycle.update(0.0, 20.0)
+    assert cycle.phase[0] == HOLD
+    cycle.reset(keep_hops=True)
+    assert cycle.phase[0] == CHARGING and cycle.hop[0] == 1
+    cycle.params = MsiParams(torque=0.3, impulse_limit=0.05, impulse_gain=GAIN)
+    out = cycle.update(1.0, 20.0)
+    assert out.torque[0] == 0.3 and not out.triggered[0]
+    cycle.reset()
+    assert cycle.hop[0] == 0
+
+
+def test_vectorised_batch_equals_independent_scalar_cycles():
+    rng = np.random.default_rng(3)
+    n = 900
+    torque = rng.uniform(0.1, 0.3, n)
+    limit = rng.uniform(0.04, 0.07, n)
+    batch = MsiCycle(MsiParams(torque=torque, impulse_limit=limit, impulse_gain=GAIN), n=n)
+    picks = [0, 17, 450, 899]
+    singles = {
+        i: MsiCycle(MsiParams(torque=torque[i], impulse_limit=limit[i], impulse_gain=GAIN))
+        for i in picks
+    }
+    omega = np.zeros(n)
+    for k in range(1500):
+        t = k * 1e-3
+        out = batch.update(t, omega)
+        for i, single in singles.items():
+            s = single.update(t, omega[i])
+            assert s.torque[0] == out.torque[i]
+            assert s.brake[0] == out.brake[i]
+            assert s.triggered[0] == out.triggered[i]
+            assert s.hop[0] == out.hop[i]
+        omega = np.where(out.triggered, 0.0, omega + out.torque / 1.5e-3 * 1e-3)
+    assert out.hop.min() >= 1  # every robot braked at least once
+
+
+def test_update_is_cheap_for_a_sweep_batch():
+    """Not a timing assertion: one update of 900 robots is a handful of numpy ops."""
+    cycle = MsiCycle(MsiParams(torque=np.full(900, 0.16), impulse_gain=GAIN), n=900)
+    out = cycle.update(0.0, np.zeros(900))
+    assert out.torque.shape == (900,) and out.brake.dtype == bool
