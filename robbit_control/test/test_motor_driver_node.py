@@ -1,0 +1,176 @@
+"""motor_driver as its own process over DDS: device units, limits, NaN, watchdog, shutdown.
+
+Sim time: the node runs with use_sim_time true and this test publishes /clock. Each 1 ms step
+publishes the clock and one hw/motor/feedback sample, and waits for the encoder sample the node
+makes of it (same stamp), so the node has seen that step before the test goes on.
+"""
+
+from __future__ import annotations
+
+import math
+
+from builtin_interfaces.msg import Time
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+
+from robbit_msgs.msg import EncoderState, HwMotorCommand, HwMotorFeedback, MotorCommand, MotorState
+
+pytestmark = pytest.mark.ros
+
+NS_ARGS = ['--ros-args', '-r', '__ns:=/robbit']
+DT = 1e-3
+T0 = 50.0
+GEAR, KT, CPR = 2.4, 0.0534, 2000
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def to_time(t: float) -> Time:
+    ns = round(t * 1e9)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class Rig:
+    def __init__(self, test_node):
+        self.tn = test_node
+        node = test_node.node
+        self.clock = node.create_publisher(Clock, '/clock', 1)
+        self.feedback = node.create_publisher(
+            HwMotorFeedback, 'hw/motor/feedback', qos_profile_sensor_data
+        )
+        self.setpoint = node.create_publisher(MotorCommand, 'motor/torque_setpoint', RELIABLE)
+        self.commands: list[tuple[float, int]] = []
+        self.encoders: dict[float, EncoderState] = {}
+        self.states: list[MotorState] = []
+        self.subs = [
+            node.create_subscription(
+                HwMotorCommand,
+                'hw/motor/command',
+                lambda m: self.commands.append((seconds(m.header.stamp), m.current_ma)),
+                RELIABLE,
+            ),
+            node.create_subscription(
+                EncoderState,
+                'encoder',
+                lambda m: self.encoders.__setitem__(round(seconds(m.header.stamp), 6), m),
+                qos_profile_sensor_data,
+            ),
+            node.create_subscription(MotorState, 'motor/state', self.states.append, 10),
+        ]
+        self.t = T0
+
+    def connect(self):
+        for pub in (self.clock, self.feedback, self.setpoint):
+            self.tn.wait_for_subscribers(pub)
+        for sub in self.subs:
+            self.tn.wait_for_publishers(sub)
+
+    def step(self, counts=0, rpm=0, current_ma=0, statusword=0x0137):
+        """Advance the clock one DT with one feedback sample; returns its encoder sample."""
+        self.t += DT
+        key = round(self.t, 6)
+        msg = HwMotorFeedback()
+        msg.header.stamp = to_time(self.t)
+        msg.position_counts, msg.velocity_rpm = counts, rpm
+        msg.current_ma, msg.statusword = current_ma, statusword
+        for _attempt in range(5):
+            self.clock.publish(Clock(clock=to_time(self.t)))
+            self.feedback.publish(msg)
+            try:
+                self.tn.spin_until(lambda: key in self.encoders, timeout=1.0, what='encoder')
+                return self.encoders[key]
+            except AssertionError:
+                continue
+        raise AssertionError(f'no encoder sample for the feedback at {self.t} s')
+
+    def send(self, torque):
+        """A setpoint at the current sim time; returns the hw command it produced."""
+        n = len(self.commands)
+        msg = MotorCommand()
+        msg.header.stamp = to_time(self.t)
+        msg.torque = torque
+        self.setpoint.publish(msg)
+        self.tn.spin_until(lambda: len(self.commands) > n, what=f'hw command for {torque}')
+        return self.commands[-1][1]
+
+    def state(self, **feedback):
+        """The next motor/state (100 Hz sim time: steps the clock until one comes)."""
+        n = len(self.states)
+        while len(self.states) == n:
+            self.step(**feedback)
+        return self.states[-1]
+
+
+@pytest.fixture
+def rig(ros_processes, test_node):
+    rig = Rig(test_node)
+    rig.proc = ros_processes(
+        'robbit_control', 'motor_driver', NS_ARGS, params={'use_sim_time': True}
+    )
+    rig.connect()
+    rig.step()
+    return rig
+
+
+def test_device_units_for_a_known_torque_and_encoder_in_si(rig):
+    assert rig.send(0.16) == round(0.16 / (GEAR * KT) * 1000) == 1248
+    assert rig.send(-0.1) == round(-0.1 / (GEAR * KT) * 1000)
+    rpm = 1330  # motor side
+    encoder = rig.step(counts=3 * CPR, rpm=rpm, current_ma=780)
+    assert encoder.counts == 3 * CPR
+    assert encoder.position == pytest.approx(3 * 2 * math.pi / GEAR)
+    assert encoder.velocity == pytest.approx(rpm * 2 * math.pi / 60 / GEAR)
+    state = rig.state(current_ma=780)
+    assert state.current == pytest.approx(0.78)
+    assert state.enabled and not state.watchdog_tripped and state.fault == ''
+    assert state.torque_setpoint == pytest.approx(-0.1)
+    assert state.cycle_rate > 0.0
+
+
+def test_setpoints_above_the_limit_are_clamped(rig):
+    limit_ma = round(0.5 / (GEAR * KT) * 1000)  # default torque_limit 0.5 N*m
+    assert rig.send(2.0) == limit_ma
+    assert rig.send(-2.0) == -limit_ma
+    state = rig.state()
+    assert state.torque_applied == pytest.approx(-0.5, abs=1e-3)
+    assert state.torque_setpoint == -2.0
+    assert 'torque limit' in state.fault
+
+
+def test_nan_is_rejected_with_zero_current_and_an_error(rig):
+    assert rig.send(0.16) == 1248
+    assert rig.send(math.nan) == 0
+    state = rig.state()
+    assert not state.enabled and 'non-finite' in state.fault
+    assert rig.send(math.inf) == 0
+    assert rig.send(0.16) == 1248
+    assert rig.state().fault == ''
+
+
+def test_watchdog_trips_at_its_timeout_and_recovers(rig):
+    t_set = rig.t
+    assert rig.send(0.16) == 1248
+    n = len(rig.commands)
+    while len(rig.commands) == n:
+        rig.step()
+        assert rig.t < t_set + 0.2, 'watchdog did not trip'
+    t_trip, current = rig.commands[-1]
+    assert current == 0
+    # Timeout 50 ms; checked every 5 ms of sim time (+ one clock step of delivery slack).
+    assert 0.05 < t_trip - t_set <= 0.05 + 0.005 + 2 * DT
+    state = rig.state()
+    assert state.watchdog_tripped and not state.enabled and 'watchdog' in state.fault
+    assert rig.send(0.1) == round(0.1 / (GEAR * KT) * 1000)
+    state = rig.state()
+    assert not state.watchdog_tripped and state.enabled
+    assert rig.proc.output().count('watchdog: no torque setpoint') == 1  # one log line
+
+
+def test_zero_current_on_shutdown(rig):
+    assert rig.send(0.16) == 1248
+    assert rig.proc.stop() == 0
+    rig.tn.spin_until(lambda: rig.commands[-1][1] == 0, what='zero current after SIGINT')
