@@ -36,7 +36,7 @@ def ns(stamp):
 def test_sim_pose_matches_ground_truth_through_the_frame_map(ros_processes, test_node):
     node = test_node.node
     states, poses = [], []
-    node.create_subscription(RobotState, 'sim/state', states.append, RELIABLE)
+    state_sub = node.create_subscription(RobotState, 'sim/state', states.append, RELIABLE)
     pose_sub = node.create_subscription(PoseStamped, 'mocap/pose', poses.append, SENSOR_DEEP)
     motor = node.create_publisher(
         HwMotorCommand,
@@ -61,18 +61,20 @@ def test_sim_pose_matches_ground_truth_through_the_frame_map(ros_processes, test
         'robbit_sim', 'sim_node', NS, params={'pacing': 'realtime', 'realtime_factor': 1.0}
     )
     test_node.wait_for_subscribers(motor)
+    test_node.wait_for_publishers(state_sub)
     motor.publish(HwMotorCommand(current_ma=1500))  # rolls forward: x grows, φ decreases
     test_node.spin_until(
+        # poses inside the recorded ground truth (this test's sim/state subscription can
+        # match seconds after mocap_node's when discovery is slow)
         lambda: (
-            len(poses) > 300
-            and states
+            states
+            and sum(ns(p.header.stamp) > ns(states[0].header.stamp) for p in poses[-400:]) > 300
             and ns(states[-1].header.stamp) > ns(poses[-1].header.stamp)
         ),
         timeout=60,
         what='300 poses',
     )
     stamps = [ns(s.header.stamp) for s in states]
-    # the test's own sim/state subscription may have matched a little after mocap_node's
     inside = [p for p in poses if stamps[0] < ns(p.header.stamp) <= stamps[-1]]
     assert len(inside) > 250
     dx, dy, dz, dphi = [], [], [], []
