@@ -93,3 +93,40 @@
     length_units: ''                      # ('' | m | cm | mm)
     replay_rate: 1.0                      # [1] [0.01, 100]
     loop: false
+
+# motor_driver and brake_trigger (descriptions and ranges: robbit_control/config/*.yaml,
+# docs/control.md). Torques flywheel side; times sim time.
+/robbit/motor_driver:
+  ros__parameters:
+    use_sim_time: true
+    executor: events              # events (rclpy C++ EventsExecutor) | single_threaded
+    transport: topic              # topic: hw/motor/command + hw/motor/feedback
+    gear_ratio: 2.4               # motor turns per flywheel turn
+    torque_constant: 0.0534       # [N*m/A], motor side
+    counts_per_revolution: 2000   # [counts/motor rev] = sim epos2.counts_per_revolution
+    motor_direction: 1            # +1 | -1
+    torque_reference: flywheel    # flywheel | motor (side of torque_limit)
+    torque_limit: 0.5             # [N*m]
+    current_limit: 5.0            # [A]
+    watchdog_timeout: 0.05        # [s]
+    state_rate: 100.0             # [Hz]
+
+/robbit/brake_trigger:
+  ros__parameters:
+    use_sim_time: true
+    executor: events              # events | single_threaded
+    torque: 0.16                  # T [N*m] (side: torque_reference)
+    impulse_limit: 0.058          # dzeta_lim [N*m*s] (58 rad/s with the default inertias)
+    hold_time: 0.1                # [s]
+    release_delay: 0.05           # [s], <= hold_time
+    inertia_body: 0.003           # I_S [kg*m^2] = sim physics.body_inertia
+    inertia_flywheel: 0.0015      # I_R [kg*m^2] = sim physics.flywheel_inertia
+    torque_reference: flywheel    # flywheel | motor
+    gear_ratio: 2.4
+    max_relative_speed: 187.0     # [rad/s]
+    servo_engage_us: 1600         # [us] = sim servo.engage_pulse_us
+    servo_release_us: 1500        # [us] = sim servo.release_pulse_us
+    servo_link: topic             # topic: hw/servo/command
+    encoder_timeout: 0.02         # [s]
+    stale_brake: release          # release | engage
+    enabled: true

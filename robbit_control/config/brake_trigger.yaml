@@ -3,6 +3,7 @@
 /robbit/brake_trigger:
   ros__parameters:
     use_sim_time: true
+    executor: events              # events (rclpy C++ EventsExecutor) | single_threaded (read-only)
     torque: 0.16                  # charging torque T [N*m] (side: torque_reference)
     impulse_limit: 0.058          # dzeta_lim [N*m*s]
     hold_time: 0.1                # torque-off time after a brake [s]
@@ -12,7 +13,7 @@
     torque_reference: flywheel    # flywheel | motor
     gear_ratio: 2.4               # used with torque_reference motor (read-only)
     max_relative_speed: 187.0     # [rad/s]; impulse limits needing more are rejected
-    servo_engage_us: 1750         # servo pulse, brake engaged [us]
+    servo_engage_us: 1600         # servo pulse, brake engaged [us]
     servo_release_us: 1500        # servo pulse, brake released [us]
     servo_link: topic             # topic: hw/servo/command (sim node) (read-only)
     encoder_timeout: 0.02         # stale encoder after this long [s]

@@ -3,6 +3,7 @@
 /robbit/motor_driver:
   ros__parameters:
     use_sim_time: true
+    executor: events              # events (rclpy C++ EventsExecutor) | single_threaded (read-only)
     transport: topic              # topic: hw/motor/command + hw/motor/feedback (sim node)
     gear_ratio: 2.4               # motor turns per flywheel turn (read-only)
     torque_constant: 0.0534       # k_T [N*m/A], EC 60 flat 100 W, motor side (read-only)

@@ -21,7 +21,7 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -35,7 +35,7 @@ from std_srvs.srv import SetBool
 from robbit_control.links import PULSE_MAX_US, PULSE_MIN_US, SERVO_LINKS, make_servo_link
 from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
 from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
-from robbit_control.params import check_choices, declare, pending
+from robbit_control.params import check_choices, declare, make_executor, pending
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
 STALE_BRAKE_STATES = ('release', 'engage')
@@ -175,7 +175,7 @@ class BrakeTrigger(Node):
         declare(
             self,
             'servo_engage_us',
-            1750,
+            1600,
             'servo pulse width with the brake engaged [us]',
             low=PULSE_MIN_US,
             high=PULSE_MAX_US,
@@ -389,8 +389,7 @@ def main(args=None) -> None:
         node = BrakeTrigger()
         # spin_once with a timeout, not spin(): with rclpy's signal handler off, Ctrl-C is
         # only raised when the wait returns, and under sim time nothing may wake it.
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        executor = make_executor(node)
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -15,7 +15,7 @@ import signal
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
@@ -27,7 +27,7 @@ from robbit_control.motor import (
     MotorModel,
     flywheel_torque,
 )
-from robbit_control.params import check_choices, declare, pending
+from robbit_control.params import check_choices, declare, make_executor, pending
 from robbit_control.transports import MOTOR_TRANSPORTS, MotorFeedback, make_motor_transport
 from robbit_msgs.msg import EncoderState, MotorCommand, MotorState
 
@@ -269,8 +269,7 @@ def main(args=None) -> None:
         node = MotorDriver()
         # spin_once with a timeout, not spin(): with rclpy's signal handler off, Ctrl-C is
         # only raised when the wait returns, and under sim time nothing may wake it.
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        executor = make_executor(node)
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -13,7 +13,10 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
+
+EXECUTORS = ('events', 'single_threaded')
 
 
 def declare(
@@ -73,3 +76,27 @@ def pending(node: Node, params, name: str):
     if node.has_parameter(name):
         return node.get_parameter(name).value
     return None
+
+
+def make_executor(node: Node) -> Executor:
+    """The executor named by the node's read-only ``executor`` parameter, with the node added.
+
+    ``events`` is rclpy's experimental C++ EventsExecutor (in Jazzy's rclpy since 7.1.x): it
+    dispatches a callback without rebuilding a Python wait set, the largest share of a
+    1 kHz node's CPU time with the SingleThreadedExecutor. Both run callbacks one at a time.
+    """
+    kind = declare(node, 'executor', 'events', 'rclpy executor', read_only=True, choices=EXECUTORS)
+    if kind not in EXECUTORS:
+        raise ValueError(f"executor '{kind}' is not one of {', '.join(EXECUTORS)}")
+    executor = None
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            node.get_logger().warning('no rclpy EventsExecutor here: single_threaded instead')
+        else:
+            executor = EventsExecutor(context=node.context)
+    if executor is None:
+        executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    return executor
