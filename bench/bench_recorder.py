@@ -50,11 +50,10 @@ def publish(seconds: float, factor: float) -> None:
         qos = qos_profile_sensor_data if topic == 'mocap/pose' else reliable
         pubs[topic], msgs[topic] = node.create_publisher(cls, topic, qos), cls()
     clock_pub = node.create_publisher(Clock, '/clock', reliable)
-    while not all(p.get_subscription_count() for p in [*pubs.values(), clock_pub]):
-        rclpy.spin_once(node, timeout_sec=0.05)
-    while not any(
-        i.qos_profile.reliability == QoSReliabilityPolicy.RELIABLE
-        for i in node.get_subscriptions_info_by_topic('/clock')
+    # /clock: the recorder's own subscription plus rclpy's TimeSource (use_sim_time).
+    while not (
+        all(p.get_subscription_count() for p in pubs.values())
+        and clock_pub.get_subscription_count() >= 2
     ):
         rclpy.spin_once(node, timeout_sec=0.05)
     sent = dict.fromkeys([*RATES, '/clock'], 0)

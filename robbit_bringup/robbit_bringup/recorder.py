@@ -62,6 +62,7 @@ from robbit_bringup.mcap_writer import (
     COMPRESSIONS,
     McapBagWriter,
     adapt_qos_to_offers,
+    has_header_first,
     leading_stamp_ns,
     message_definition,
     qos_dict,
@@ -85,6 +86,38 @@ DEFAULT_TOPICS = [
 ALL_TOPICS = '*'
 BATCH_TAKE = 200  # messages taken per callback dispatch at most
 _NEVER_RECORDED = ('/rosout', '/parameter_events')
+# DESIGN §4 types and the QoS the stack's publishers offer, subscribed at start-up (see
+# Recorder.subscribe_expected); discovery corrects any that the real offers contradict.
+EXPECTED_TOPICS = {
+    'motor/torque_setpoint': ('robbit_msgs/msg/MotorCommand', 'reliable', 'volatile'),
+    'motor/state': ('robbit_msgs/msg/MotorState', 'reliable', 'volatile'),
+    'encoder': ('robbit_msgs/msg/EncoderState', 'best_effort', 'volatile'),
+    'brake/command': ('robbit_msgs/msg/BrakeCommand', 'reliable', 'volatile'),
+    'brake/events': ('robbit_msgs/msg/BrakeEvent', 'reliable', 'transient_local'),
+    'sim/state': ('robbit_msgs/msg/RobotState', 'reliable', 'volatile'),
+    'hw/motor/command': ('robbit_msgs/msg/HwMotorCommand', 'reliable', 'volatile'),
+    'hw/motor/feedback': ('robbit_msgs/msg/HwMotorFeedback', 'best_effort', 'volatile'),
+    'hw/servo/command': ('robbit_msgs/msg/HwServoCommand', 'reliable', 'volatile'),
+    'gait/metrics': ('robbit_msgs/msg/GaitMetrics', 'reliable', 'volatile'),
+    'mocap/pose': ('geometry_msgs/msg/PoseStamped', 'best_effort', 'volatile'),
+    '/clock': ('rosgraph_msgs/msg/Clock', 'reliable', 'volatile'),
+}
+
+
+def _stricter(adapted: dict, record: dict) -> bool:
+    """Whether the offers allow a more reliable or more durable subscription than record's."""
+    return (adapted['reliability'] == 'reliable' and record['reliability'] != 'reliable') or (
+        adapted['durability'] == 'transient_local' and record['durability'] != 'transient_local'
+    )
+
+
+def _compatible(record: dict, adapted: dict) -> bool:
+    """Whether a subscription with record's QoS matches every offer (adapted: rosbag2 rule)."""
+    if record['reliability'] == 'reliable' and adapted['reliability'] != 'reliable':
+        return False
+    return not (
+        record['durability'] == 'transient_local' and adapted['durability'] != 'transient_local'
+    )
 
 
 def project_version() -> dict:
@@ -262,7 +295,7 @@ class Recorder(Node):
 
         self.record_all = ALL_TOPICS in topics
         self.wanted = {self.resolve_topic_name(t) for t in topics if t != ALL_TOPICS}
-        self.subscriptions_by_topic: dict[str, object] = {}
+        self.records: dict[str, dict] = {}  # topic -> subscription, type, QoS, definition
         self.skipped: set[str] = set()
         self.clock_ns: int | None = None
         self.received = 0
@@ -285,6 +318,7 @@ class Recorder(Node):
             f'{"sim" if self.sim_time else "system"} time): '
             + ('every topic' if self.record_all else ', '.join(sorted(self.wanted)))
         )
+        self.subscribe_expected()
         self.discover()
 
     def _validate_parameters(self, params):
@@ -300,12 +334,29 @@ class Recorder(Node):
 
     # -- discovery ----------------------------------------------------------------------------
 
+    def subscribe_expected(self) -> None:
+        """Subscribe the DESIGN §4 topics at once, before their publishers appear.
+
+        Discovery alone (rosbag2's way) misses what a publisher sends in the ~0.2-0.5 s before
+        the recorder notices it; the stack starts publishing at once. The expected QoS is the
+        DESIGN one; discover() replaces a subscription whose type or QoS the real publishers
+        do not match.
+        """
+        for relative, (type_name, reliability, durability) in EXPECTED_TOPICS.items():
+            name = self.resolve_topic_name(relative)
+            if name in self.wanted:
+                self._subscribe(name, type_name, reliability, durability)
+
     def discover(self) -> None:
         for name, types in self.get_topic_names_and_types():
-            if name in self.subscriptions_by_topic or name in self.skipped:
+            if name in self.skipped:
                 continue
             if not (name in self.wanted or (self.record_all and name not in _NEVER_RECORDED)):
                 continue
+            record = self.records.get(name)
+            count = self.count_publishers(name)
+            if record is not None and count == record['publishers_seen']:
+                continue  # nothing new on this topic
             publishers = self.get_publishers_info_by_topic(name)
             if not publishers:
                 continue  # only subscribers so far: no offers to adapt to, no data to record
@@ -313,39 +364,58 @@ class Recorder(Node):
                 self.get_logger().warning(
                     f'{name} has several types {types}; recording {types[0]}'
                 )
-            self._subscribe(name, types[0], publishers)
+            offers = [offered_qos(info) for info in publishers]
+            adapted = adapt_qos_to_offers(offers)
+            if record is not None and record['type'] != types[0]:
+                self.get_logger().error(
+                    f'not recording {name}: published as {types[0]}, expected {record["type"]}'
+                )
+                self.destroy_subscription(record['subscription'])
+                del self.records[name]
+                self.skipped.add(name)
+                continue
+            if record is not None and (
+                not _compatible(record, adapted)
+                or (record['received'] == 0 and _stricter(adapted, record))
+            ):
+                # Incompatible: nothing would arrive. Weaker than offered and nothing taken
+                # yet: upgrade without risking duplicates.
+                self.get_logger().warning(
+                    f'{name}: publishers offer {adapted["reliability"]}/{adapted["durability"]}, '
+                    f'not {record["reliability"]}/{record["durability"]}; resubscribing'
+                )
+                self.destroy_subscription(record['subscription'])
+                record = None
+            if record is None:
+                record = self._subscribe(
+                    name, types[0], adapted['reliability'], adapted['durability']
+                )
+                if record is None:
+                    continue
+            record['publishers_seen'] = count
+            if name not in self.bag.topics:
+                self._register(name, publishers)
 
-    def _subscribe(self, name: str, type_name: str, publishers) -> None:
+    def _subscribe(self, name: str, type_name: str, reliability: str, durability: str):
         try:
             msg_type = message_class(type_name)
             definition = message_definition(type_name)
         except (ImportError, AttributeError, LookupError, ValueError) as error:
             self.get_logger().error(f'not recording {name}: {error}')
             self.skipped.add(name)
-            return
-        offers = [offered_qos(info) for info in publishers]
-        hashes = {str(info.topic_type_hash) for info in publishers}
-        adapted = adapt_qos_to_offers(offers)
+            return None
         qos = QoSProfile(
             history=QoSHistoryPolicy.KEEP_LAST,
             depth=self.queue_depth,
             reliability=QoSReliabilityPolicy.RELIABLE
-            if adapted['reliability'] == 'reliable'
+            if reliability == 'reliable'
             else QoSReliabilityPolicy.BEST_EFFORT,
             durability=QoSDurabilityPolicy.TRANSIENT_LOCAL
-            if adapted['durability'] == 'transient_local'
+            if durability == 'transient_local'
             else QoSDurabilityPolicy.VOLATILE,
         )
-        self.bag.add_topic(
-            name,
-            type_name,
-            offers,
-            topic_type_hash=hashes.pop() if len(hashes) == 1 else '',
-            definition=definition,
-        )
-        stamped = self.bag.topics[name]['stamped']
+        stamped = has_header_first(definition)
         is_clock = self.sim_time and name == '/clock'
-
         subscription = None
 
         def on_message(data, info):
@@ -360,13 +430,36 @@ class Recorder(Node):
                 self._on_message(name, taken[0], taken[1], stamped, is_clock)
 
         subscription = self.create_subscription(msg_type, name, on_message, qos, raw=True)
-        self.subscriptions_by_topic[name] = subscription
+        record = {
+            'subscription': subscription,
+            'type': type_name,
+            'definition': definition,
+            'reliability': reliability,
+            'durability': durability,
+            'publishers_seen': -1,
+            'received': 0,
+        }
+        self.records[name] = record
         if is_clock and self._clock_only is not None:
             self.destroy_subscription(self._clock_only)
             self._clock_only = None
+        return record
+
+    def _register(self, name: str, publishers) -> None:
+        """The topic's channel, with the offers and type hash of its publishers."""
+        record = self.records[name]
+        offers = [offered_qos(info) for info in publishers]
+        hashes = {str(info.topic_type_hash) for info in publishers}
+        self.bag.add_topic(
+            name,
+            record['type'],
+            offers,
+            topic_type_hash=hashes.pop() if len(hashes) == 1 else None,
+            definition=record['definition'],
+        )
         self.get_logger().info(
-            f'recording {name} [{type_name}] {adapted["reliability"]}/{adapted["durability"]} '
-            f'({len(publishers)} publisher(s))'
+            f'recording {name} [{record["type"]}] {record["reliability"]}/'
+            f'{record["durability"]} ({len(publishers)} publisher(s))'
         )
 
     # -- messages -----------------------------------------------------------------------------
@@ -391,6 +484,9 @@ class Recorder(Node):
 
     def _on_message(self, name, data, info, stamped, is_clock) -> None:
         self.received += 1
+        self.records[name]['received'] += 1
+        if name not in self.bag.topics:  # a message before discovery saw its publisher
+            self._register(name, self.get_publishers_info_by_topic(name))
         source = leading_stamp_ns(data) if stamped else None
         if not self.sim_time:
             log_time = info['received_timestamp']

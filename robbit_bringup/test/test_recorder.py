@@ -84,6 +84,7 @@ def publish_main(argv):
     parser.add_argument('--count', type=int, default=100)
     parser.add_argument('--period', type=float, default=0.002)
     parser.add_argument('--forever', action='store_true', help='keep publishing until stopped')
+    parser.add_argument('--clock-subscribers', type=int, default=2)
     args = parser.parse_args(argv)
 
     rclpy.init()
@@ -107,12 +108,9 @@ def publish_main(argv):
     clock_pub = node.create_publisher(Clock, '/clock', reliable)
 
     def recorder_ready():
-        if not all(p.get_subscription_count() >= 1 for p in publishers.values()):
-            return False
-        # The recorder follows /clock best effort until it records it (reliable, like the offer).
-        return any(
-            info.qos_profile.reliability == QoSReliabilityPolicy.RELIABLE
-            for info in node.get_subscriptions_info_by_topic('/clock')
+        # /clock: the recording subscription, plus rclpy's TimeSource one under sim time.
+        return clock_pub.get_subscription_count() >= args.clock_subscribers and all(
+            p.get_subscription_count() >= 1 for p in publishers.values()
         )
 
     while not recorder_ready():
@@ -371,7 +369,7 @@ def test_every_topic_in_system_time(ros_processes, tmp_path):
     bag = tmp_path / 'wall.mcap'
     before = time.time_ns()
     recorder = start_recorder(ros_processes, bag, use_sim_time=False, topics=["'*'"])
-    publisher, log = start_publisher(tmp_path, '--count', '30')
+    publisher, log = start_publisher(tmp_path, '--count', '30', '--clock-subscribers', '1')
     try:
         sent = json.loads(wait_for_line(log, 'SENT', proc=publisher))
         assert recorder.stop() == 0
@@ -387,6 +385,42 @@ def test_every_topic_in_system_time(ros_processes, tmp_path):
             counts[conn.topic] += 1
             assert before < t < after
     assert counts['/robbit/sim/state'] == sent['sim/state']
+
+
+@pytest.mark.ros
+def test_publisher_qos_other_than_design_is_followed(ros_processes, test_node, tmp_path):
+    """brake/command offered best effort (DESIGN: reliable): the recorder resubscribes."""
+    from rclpy.qos import qos_profile_sensor_data
+    from rosbags.highlevel import AnyReader
+    import yaml
+
+    from robbit_msgs.msg import BrakeCommand
+
+    bag = tmp_path / 'qos.mcap'
+    recorder = start_recorder(ros_processes, bag, use_sim_time=False)
+    pub = test_node.node.create_publisher(BrakeCommand, 'brake/command', qos_profile_sensor_data)
+    test_node.wait_for_subscribers(pub)
+    for i in range(20):
+        pub.publish(BrakeCommand(engage=bool(i % 2)))
+    test_node.spin_until(
+        lambda: 'recording /robbit/brake/command' in recorder.output(),
+        what='the recorder to register brake/command',
+    )
+    assert recorder.stop() == 0
+    assert 'resubscribing' in recorder.log_path.read_text()
+    from mcap.reader import make_reader
+
+    with open(bag, 'rb') as f:
+        channels = make_reader(f).get_summary().channels.values()
+        (channel,) = [c for c in channels if c.topic == '/robbit/brake/command']
+        offers = yaml.safe_load(channel.metadata['offered_qos_profiles'])
+    assert [o['reliability'] for o in offers] == ['best_effort']
+    with AnyReader([bag]) as reader:
+        (conn,) = [c for c in reader.connections if c.topic == '/robbit/brake/command']
+        engaged = [
+            reader.deserialize(raw, conn.msgtype).engage for _, _, raw in reader.messages([conn])
+        ]
+    assert 0 < len(engaged) <= 20  # best effort: delivery is not promised
 
 
 @pytest.mark.ros
