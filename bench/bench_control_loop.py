@@ -157,9 +157,9 @@ def overshoot(states, events):
     brake_times = sorted(key(e.header.stamp) for e in events)
     previous = None
     for stamp, omega, locked in states:
-        if locked and not locked_before and previous is not None:
-            if any(b <= stamp for b in brake_times):
-                actual.append(GAIN * previous / IMPULSE_LIMIT - 1.0)
+        rising = locked and not locked_before and previous is not None
+        if rising and any(b <= stamp for b in brake_times):
+            actual.append(GAIN * previous / IMPULSE_LIMIT - 1.0)
         locked_before = locked
         previous = omega
     return actual
@@ -283,7 +283,11 @@ def main() -> int:
         f'    trigger estimate vs dzeta_lim: median {o["estimate_mean"] * 100:+.2f} %  '
         f'max {o["estimate_max"] * 100:+.2f} %'
     )
-    print('  CPU [cores]: ' + ', '.join(f'{n} {c:.2f}' for n, c in cpu.items()))
+    print(
+        '  CPU [cores]: '
+        + ', '.join(f'{n} {c:.2f}' for n, c in cpu.items())
+        + f'; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores'
+    )
     if args.json:
         pathlib.Path(args.json).write_text(json.dumps(figures, indent=2))
     return 0

@@ -118,7 +118,7 @@
     torque: 0.16                  # T [N*m] (side: torque_reference)
     impulse_limit: 0.058          # dzeta_lim [N*m*s] (58 rad/s with the default inertias)
     hold_time: 0.1                # [s]
-    release_delay: 0.05           # [s], <= hold_time
+    release_delay: 0.08           # [s], <= hold_time, > servo close time
     inertia_body: 0.003           # I_S [kg*m^2] = sim physics.body_inertia
     inertia_flywheel: 0.0015      # I_R [kg*m^2] = sim physics.flywheel_inertia
     torque_reference: flywheel    # flywheel | motor

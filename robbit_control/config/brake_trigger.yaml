@@ -7,7 +7,7 @@
     torque: 0.16                  # charging torque T [N*m] (side: torque_reference)
     impulse_limit: 0.058          # dzeta_lim [N*m*s]
     hold_time: 0.1                # torque-off time after a brake [s]
-    release_delay: 0.05           # brake command -> release [s], <= hold_time
+    release_delay: 0.08           # brake command -> release [s], <= hold_time, > servo close time (57 ms + 20 ms frame)
     inertia_body: 0.003           # I_S [kg*m^2]
     inertia_flywheel: 0.0015      # I_R [kg*m^2]
     torque_reference: flywheel    # flywheel | motor

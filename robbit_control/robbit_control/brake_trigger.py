@@ -126,8 +126,9 @@ class BrakeTrigger(Node):
         declare(
             self,
             'release_delay',
-            0.05,
-            'time from the brake command to its release [s], <= hold_time',
+            0.08,
+            'time from the brake command to its release [s], <= hold_time and longer than the '
+            'servo close time (sim: 57 ms travel + up to one 20 ms frame)',
             low=0.0,
             high=5.0,
         )

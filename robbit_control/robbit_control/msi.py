@@ -71,7 +71,7 @@ class MsiParams:
     torque: float | np.ndarray = 0.16
     impulse_limit: float | np.ndarray = 0.058
     hold_time: float = 0.1
-    release_delay: float = 0.05
+    release_delay: float = 0.08
     impulse_gain: float = 1.0e-3
 
     def __post_init__(self) -> None:

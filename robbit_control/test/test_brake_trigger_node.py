@@ -31,7 +31,7 @@ DT = 1e-3
 T0 = 100.0  # sim time of the first sample [s]
 I_S, I_R = 3e-3, 1.5e-3
 GAIN = I_S * I_R / (I_S + I_R)  # eqs 8-9, computed here independently of the node
-TORQUE, LIMIT, HOLD, RELEASE = 0.16, 0.058, 0.1, 0.05
+TORQUE, LIMIT, HOLD, RELEASE = 0.16, 0.058, 0.1, 0.08
 ENGAGE_US, RELEASE_US = 1600, 1500
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
