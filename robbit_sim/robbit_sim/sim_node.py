@@ -24,11 +24,14 @@ Pacing (parameter `pacing`, changeable at run time):
   falls more than 0.1 s behind, so it never races to catch up);
 - max: no sleeping;
 - lockstep: after publishing period k's feedback (stamp t_k), the node waits until a
-  hw/motor/command whose header.stamp is >= t_k arrives, then steps to t_{k+1}. It publishes
-  the same feedback again every `lockstep_resend_period` while waiting (best-effort loss at
-  start-up) and proceeds after `lockstep_timeout` s of wall time with a warning. Servo
-  commands take effect at the first period boundary after their header.stamp, so their
-  arrival order against the motor command does not matter: two lockstep runs are identical.
+  hw/motor/command whose header.stamp is exactly t_k arrives, then steps to t_{k+1}; commands
+  stamped for another period are ignored. Until the first such command has arrived it
+  publishes the same feedback again every `lockstep_resend_period` (best-effort loss while
+  the endpoints are still matching); later a repeat would make the controller process a
+  sample twice, so it only waits. After `lockstep_timeout` s of wall time it proceeds with a
+  warning. Servo commands take effect at the first period boundary after their header.stamp,
+  so their arrival order against the motor command does not matter: two lockstep runs are
+  identical.
 
 `SimulatedHardware` (physics + device models, one period at a time) uses no ROS API; only
 `SimNode` translates messages and parameters to calls on it.
@@ -450,10 +453,13 @@ class SimNode(Node):
                     throttle_duration_sec=5.0,
                 )
                 return
-            if now >= next_resend:
+            if now >= next_resend and self._command_stamp_ns < 0:
                 self.feedback_pub.publish(self._feedback_msg)
                 next_resend = now + resend
-            executor.spin_once(timeout_sec=max(0.0, min(next_resend, start + timeout) - now))
+            wake = start + timeout
+            if self._command_stamp_ns < 0:
+                wake = min(next_resend, wake)
+            executor.spin_once(timeout_sec=max(0.0, min(wake - now, 0.05)))
             if self._reset_requested or self._values['pacing'] != 'lockstep':
                 return
 
@@ -510,8 +516,8 @@ class SimNode(Node):
         self.get_logger().info(
             f'{"final: " if final else ""}sim time {sim_ns / NS_PER_S:.3f} s, real-time factor '
             f'{recent:.2f} (last {now - self._log_wall:.1f} s), {total:.2f} overall, pacing '
-            f'{self._values["pacing"]}, lockstep timeouts {self.lockstep_timeouts}, bad '
-            f'commands {self.bad_commands}'
+            f'{self._values["pacing"]}, lockstep timeouts {self.lockstep_timeouts}, stale '
+            f'commands {self.stale_commands}, bad commands {self.bad_commands}'
         )
         self._log_wall, self._log_sim_ns = now, sim_ns
 

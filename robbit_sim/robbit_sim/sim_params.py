@@ -318,8 +318,8 @@ NODE_SPECS = (
         'lockstep_resend_period',
         0.05,
         's',
-        "wall time after which lockstep publishes the period's feedback again (best-effort "
-        'loss at start-up)',
+        "wall time after which lockstep publishes the period's feedback again, until the first "
+        'command has arrived (best-effort loss while endpoints match)',
         1e-3,
         10.0,
     ),
