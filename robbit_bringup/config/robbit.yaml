@@ -35,6 +35,7 @@
     lockstep_timeout: 1.0                 # [s] [0.001, 600]
     lockstep_resend_period: 0.05          # [s] [0.001, 10]
     autostart: true
+    wait_for_clock_subscribers: 0         # [0, 1000] hold t = 0 until /clock has this many
     control_period: 0.001                 # [s] [0.0001, 0.01]
     clock_publish_rate: 1000.0            # [Hz] [1, 10000]
     state_publish_rate: 1000.0            # [Hz] [1, 10000]

@@ -9,6 +9,7 @@
     lockstep_timeout: 1.0                 # [s] [0.001, 600]
     lockstep_resend_period: 0.05          # [s] [0.001, 10]
     autostart: true                       # read-only
+    wait_for_clock_subscribers: 0         # [0, 1000] read-only
     control_period: 0.001                 # [s] [0.0001, 0.01] read-only
     clock_publish_rate: 1000.0            # [Hz] [1, 10000] read-only
     state_publish_rate: 1000.0            # [Hz] [1, 10000] read-only

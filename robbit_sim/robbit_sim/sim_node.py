@@ -280,6 +280,7 @@ class SimNode(Node):
         self.lockstep_timeouts = 0
         self.stale_commands = 0
         self._controller_seen = False
+        self._clock_ready = False
         self.bad_commands = 0
         self._clock_msg = Clock()
         self._wall_start = None
@@ -423,6 +424,21 @@ class SimNode(Node):
             msg.energy = s.energy
             self.state_pub.publish(msg)
 
+    def _clock_subscribers_ready(self) -> bool:
+        """Start-up (any pacing): hold t = 0 until /clock has wait_for_clock_subscribers."""
+        if self._clock_ready:
+            return True
+        needed = self._values['wait_for_clock_subscribers']
+        have = self.clock_pub.get_subscription_count()
+        if have >= needed:
+            self._clock_ready = True
+            return True
+        self.get_logger().info(
+            f'holding t = 0: /clock has {have} of {needed} subscribers',
+            throttle_duration_sec=5.0,
+        )
+        return False
+
     def _wait_for_controller(self, executor) -> bool:
         """Lockstep start-up: hold t = 0 until a controller is connected (True when it is)."""
         if self.feedback_pub.get_subscription_count() and self.motor_sub.get_publisher_count():
@@ -524,7 +540,7 @@ class SimNode(Node):
     def run(self, executor, until_sim_time: float | None = None) -> None:
         """The loop: publish period k, wait per pacing, step to k + 1; until shutdown."""
         while self.context.ok():
-            if not self._running:
+            if not self._running or not self._clock_subscribers_ready():
                 executor.spin_once(timeout_sec=0.05)
                 continue
             if self._wall_start is None:

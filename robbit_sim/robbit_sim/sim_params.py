@@ -331,6 +331,16 @@ NODE_SPECS = (
         read_only=True,
     ),
     ParamSpec(
+        'wait_for_clock_subscribers',
+        0,
+        '',
+        'hold t = 0 until /clock has this many subscribers (every use_sim_time node): a node '
+        'whose clock starts late sees its clock jump, which trips sim-time watchdogs',
+        0,
+        1000,
+        True,
+    ),
+    ParamSpec(
         'control_period',
         1e-3,
         's',
