@@ -85,6 +85,7 @@ class RunSeries:
     omega: np.ndarray | None = None
     torque_t: np.ndarray | None = None
     torque: np.ndarray | None = None
+    run_start: float | None = None  # [s] first sample of any trajectory source
 
 
 def run_series(run: Run) -> RunSeries:
@@ -115,6 +116,7 @@ def run_series(run: Run) -> RunSeries:
         brakes.t if brakes is not None else np.zeros(0),
         brakes.field('impulse') if brakes is not None else np.zeros(0),
     )
+    series.run_start = min(float(s.t[0]) for s in (state, pose) if s is not None and len(s))
     if state is not None and len(state):
         series.contact_t, series.in_contact = state.t, state.field('in_contact', bool)
         series.omega_t, series.omega = state.t, state.field('flywheel_velocity')
@@ -135,6 +137,7 @@ def figures_for(series: RunSeries, *, window=DEFAULT_WINDOW, t_end=None, cube=No
         series.brake_impulse,
         window=window,
         t_end=t_end,
+        run_start=series.run_start,
         y=series.y,
         phi=series.phi,
         contact_t=series.contact_t,

@@ -116,6 +116,9 @@ class GaitMetricsNode(Node):
 
     def current(self):
         """(metrics, source name) per the source parameter."""
+        starts = [m.run_start for m in (self.mocap, self.sim) if m.run_start is not None]
+        for metrics in (self.mocap, self.sim):  # the run starts with the first sample of any
+            metrics.run_start = min(starts) if starts else None
         if self.source == 'mocap' or (self.source == 'auto' and self.mocap.samples):
             # mocap has no contact flag: borrow the ground truth's when it is there.
             self.mocap.contacts = self.sim.contacts

@@ -34,7 +34,7 @@ def plot_timeseries(series, figures, path, title: str = '') -> None:
     fig, axes = plt.subplots(len(rows), 1, sharex=True, figsize=(10, 9), constrained_layout=True)
     for ax, (label, t, values) in zip(axes, rows):
         if t is not None and len(t):
-            ax.plot(t, values, lw=0.8, color='black')
+            ax.plot(*_with_gaps(t, values), lw=0.8, color='black')
         else:
             ax.text(0.5, 0.5, 'not recorded', transform=ax.transAxes, ha='center', va='center')
         ax.set_ylabel(label)
@@ -111,6 +111,16 @@ def plot_speed_vs_impulse(entries, path, cube: CubeParams | None = None) -> None
     ax.legend()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _with_gaps(t, values):
+    """Break the line where samples are missing (gaps over 5 median sample periods)."""
+    t, values = np.asarray(t, dtype=float), np.asarray(values, dtype=float)
+    if len(t) < 3:
+        return t, values
+    dt = np.diff(t)
+    gaps = np.nonzero(dt > 5 * np.median(dt))[0] + 1
+    return np.insert(t, gaps, np.nan), np.insert(values, gaps, np.nan)
 
 
 def _finite(value) -> bool:
