@@ -60,6 +60,8 @@ format: setup
 
 bench: setup
 	@$(ACTIVATE)
+	# Its own ROS domain (101..200; test runs claim 1..100), so nothing else on the host interferes.
+	export ROS_DOMAIN_ID=$$(( 101 + RANDOM % 100 ))
 	for b in bench/bench_*.py; do echo "=== $$b"; python "$$b"; done
 
 lock:

@@ -45,7 +45,7 @@ def assert_no_child_left(pids):
 
 
 def test_full_stack_hops_forward_for_10_s(tmp_path):
-    out, summary, pids = run_stack(tmp_path, '--duration', '10', '--pacing', 'max')
+    out, summary, pids = run_stack(tmp_path, '--duration', '10', '--pacing', 'realtime')
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert 'exited early' not in out.stdout
     assert_no_child_left(pids)

@@ -117,7 +117,7 @@
     use_sim_time: true
     executor: events              # events | single_threaded
     torque: 0.16                  # T [N*m] (side: torque_reference)
-    impulse_limit: 0.058          # dzeta_lim [N*m*s] (58 rad/s with the default inertias)
+    impulse_limit: 0.059          # dzeta_lim [N*m*s] (paper Fig 11; 59 rad/s with the default inertias)
     hold_time: 0.1                # [s]
     release_delay: 0.08           # [s], <= hold_time, > servo close time
     inertia_body: 0.003           # I_S [kg*m^2] = sim physics.body_inertia

@@ -152,7 +152,12 @@ class Monitor:
         self.last_state = msg
 
     def spin_once(self, timeout=0.05):
-        self.executor.spin_once(timeout_sec=timeout)
+        """Handle callbacks for up to `timeout` s (every ready one, not just the first)."""
+        end = time.monotonic() + timeout
+        while True:
+            self.executor.spin_once(timeout_sec=max(0.0, min(0.01, end - time.monotonic())))
+            if time.monotonic() >= end:
+                return
 
     def missing_endpoints(self, publishers, subscribers) -> list[str]:
         missing = []
