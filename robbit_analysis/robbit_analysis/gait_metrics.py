@@ -6,8 +6,9 @@ Subscribes ``mocap/pose`` and ``sim/state`` (sensor-data QoS, best effort) and `
 (reliable, transient local, so a late start still sees every brake). The figures come from the
 same code as the offline analysis (metrics.OnlineGaitMetrics → compute_gait_figures) over the
 last ``window`` seconds, with the window ending at the latest trajectory sample at or before
-the publish time; ``header.stamp`` is that window end. So a replayed bag gives the offline
-figures of ``analyze`` for the same window end. Works on live and on replayed topics.
+the publish time minus ``latency`` (0.1 s: a brake event and the sample of the same instant
+travel on different topics); ``header.stamp`` is that window end. So a replayed bag gives
+the offline figures of ``analyze`` for the same window end. Works on live and replayed topics.
 """
 
 from __future__ import annotations
@@ -57,6 +58,16 @@ class GaitMetricsNode(Node):
             ParameterDescriptor(
                 description='publish period [s] (node clock: sim time with use_sim_time)',
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
+                read_only=True,
+            ),
+        ).value
+        self.latency = self.declare_parameter(
+            'latency',
+            0.1,
+            ParameterDescriptor(
+                description='the window ends this long before now [s]: samples and brake '
+                'events of one instant come on different topics and may arrive apart',
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
                 read_only=True,
             ),
         ).value
@@ -128,7 +139,7 @@ class GaitMetricsNode(Node):
     def publish_metrics(self) -> None:
         metrics, source = self.current()
         now = self.get_clock().now().nanoseconds * 1e-9
-        figures = metrics.figures(t_end=now, source=source)
+        figures = metrics.figures(t_end=now - self.latency, source=source)
         if not math.isfinite(figures.window_end):
             return  # nothing received yet
         msg = GaitMetrics()

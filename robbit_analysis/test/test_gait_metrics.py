@@ -3,7 +3,8 @@
 Both the node and the replay run as their own processes (ros2 run executables); the test node
 only listens on gait/metrics. The bag's x is linear in t, so a best-effort sample dropped on
 the way cannot change Δx; brakes (reliable, transient local) sit away from the whole seconds
-at which the node publishes, so window edges never split a brake from its sample.
+at which the node publishes; the node's `latency` keeps a brake and the sample of the same
+instant (different topics) on the same side of the window end.
 """
 
 import math
@@ -89,7 +90,7 @@ def test_replay_into_gait_metrics_gives_offline_figures(ros_processes, test_node
         'robbit_analysis',
         'gait_metrics',
         args=['--ros-args', '-r', '__ns:=/robbit'],
-        params={'use_sim_time': True},
+        params={'use_sim_time': True, 'window': 4.0},
     )
     test_node.wait_for_publishers(sub)
     replay = ros_processes(
@@ -106,9 +107,9 @@ def test_replay_into_gait_metrics_gives_offline_figures(ros_processes, test_node
     checked = 0
     for msg in received:
         end = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        if end < 2.0:
-            continue  # the first second: nothing to compare yet
-        entry = figures_for(series, t_end=end + 1e-6).as_dict()
+        if end < 4.5:
+            continue  # a full window only: its start never depends on the first sample
+        entry = figures_for(series, window=4.0, t_end=end + 1e-6).as_dict()
         assert msg.header.frame_id == 'sim'
         assert msg.hops == entry['hops'], end
         assert msg.window == pytest.approx(entry['window'], rel=1e-9)
@@ -116,7 +117,7 @@ def test_replay_into_gait_metrics_gives_offline_figures(ros_processes, test_node
         assert msg.hop_frequency == pytest.approx(entry['hop_frequency'], rel=1e-9)
         assert msg.impulse_per_distance == pytest.approx(entry['impulse_per_distance'], rel=1e-9)
         checked += 1
-    assert checked >= 8
+    assert checked >= 6
     last = received[-1]
-    assert last.window == pytest.approx(10.0, abs=0.01) and last.hops == 40
+    assert last.window == pytest.approx(4.0, abs=1e-9) and last.hops == 16
     assert last.speed == pytest.approx(0.4, rel=1e-9)

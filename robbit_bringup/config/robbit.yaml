@@ -23,6 +23,7 @@
     use_sim_time: true
     window: 10.0                 # [s] sliding window of the figures
     publish_period: 1.0          # [s] sim time
+    latency: 0.1                 # [s] the window ends this long before now
     source: auto                 # auto (mocap/pose if it arrives, else sim/state) | mocap | sim
 
 # sim_node and mocap_node: every parameter (descriptions: robbit_sim/config/*.yaml,
