@@ -34,7 +34,7 @@ class Recorder:
         node = test_node.node
         self.clock, self.feedback, self.state = [], [], []
         self.subs = [
-            node.create_subscription(Clock, '/clock', self.clock.append, BEST_EFFORT_DEEP),
+            node.create_subscription(Clock, '/clock', self.clock.append, RELIABLE),
             node.create_subscription(
                 HwMotorFeedback, 'hw/motor/feedback', self.feedback.append, BEST_EFFORT_DEEP
             ),
@@ -78,6 +78,10 @@ def test_clock_advances_and_rates_are_nominal_in_sim_time(ros_processes, test_no
     ):
         window = [t for t in msgs if 0.2 <= t - msgs[0] <= 1.0]
         rate = (len(window) - 1) / (window[-1] - window[0])
+        # every gap is a whole number of periods (a best-effort drop on a loaded host shows
+        # as a 2 ms gap, never as an off-grid stamp)
+        gaps = {round((b - a) * nominal, 6) for a, b in itertools.pairwise(window)}
+        assert gaps <= {float(n) for n in range(1, 50)}, f'{name}: gaps {sorted(gaps)[:5]}'
         assert rate == pytest.approx(nominal, rel=0.05), f'{name}: {rate:.1f} Hz'
     # starts at rest: the first state is the rest posture
     first = rec.state[0]
