@@ -2,8 +2,9 @@
 
 brake_trigger commands the brake through :class:`ServoLink` only. ``topic``
 (:class:`TopicServoLink`) publishes the servo pulse width on ``hw/servo/command`` to the sim
-node (the emulated Arduino + servo); a serial link to the real Arduino
-(``robbit_control.servo_link``) plugs in later under another name in :data:`SERVO_LINKS`.
+node (the emulated Arduino + servo); ``serial``
+(:class:`robbit_control.serial_servo_link.SerialServoLink`) talks to the Arduino over its line
+protocol (``robbit_control.servo_link``).
 
 Pulse widths are device units [µs] (Parallax standard servo: 1000-2000 µs nominal, 750-2250 µs
 absolute endpoints; research hardware_protocols.md §3.1).
@@ -68,8 +69,17 @@ class TopicServoLink:
         pass
 
 
+def _serial_link(node: Node, engage_us: int, release_us: int, **options) -> ServoLink:
+    from robbit_control.serial_servo_link import SerialServoLink  # pyserial only when used
+
+    return SerialServoLink(node, engage_us, release_us, **options)
+
+
 # Link name (the ``servo_link`` parameter) -> factory(node, engage_us, release_us, **options).
-SERVO_LINKS: dict[str, Callable[..., ServoLink]] = {'topic': TopicServoLink}
+SERVO_LINKS: dict[str, Callable[..., ServoLink]] = {
+    'topic': TopicServoLink,
+    'serial': _serial_link,
+}
 
 
 def make_servo_link(

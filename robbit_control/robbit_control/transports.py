@@ -3,8 +3,8 @@
 motor_driver talks to the motor only through :class:`MotorTransport`: it hands over a current
 setpoint in device units and gets feedback samples back through the callback it registered.
 ``topic`` (:class:`TopicMotorTransport`) exchanges ``hw/motor/command`` / ``hw/motor/feedback``
-with the sim node; a serial EPOS2 transport (``robbit_control.epos2``) plugs in later under
-another name in :data:`MOTOR_TRANSPORTS`.
+with the sim node; ``epos2`` (:class:`robbit_control.epos2_transport.Epos2Transport`) runs the
+EPOS2 serial protocol (``robbit_control.epos2``) on a port.
 
 Threading contract: ``on_feedback`` may be called from the executor (topic) or from a poll
 thread (serial); the node must not assume either.
@@ -117,8 +117,17 @@ class TopicMotorTransport:
         self._pub.wait_for_all_acked(Duration(seconds=timeout))
 
 
+def _epos2_transport(node: Node, on_feedback, **options) -> MotorTransport:
+    from robbit_control.epos2_transport import Epos2Transport  # pyserial only when used
+
+    return Epos2Transport(node, on_feedback, **options)
+
+
 # Transport name (the ``transport`` parameter) -> factory(node, on_feedback, **options).
-MOTOR_TRANSPORTS: dict[str, Callable[..., MotorTransport]] = {'topic': TopicMotorTransport}
+MOTOR_TRANSPORTS: dict[str, Callable[..., MotorTransport]] = {
+    'topic': TopicMotorTransport,
+    'epos2': _epos2_transport,
+}
 
 
 def make_motor_transport(kind: str, node: Node, on_feedback, **options) -> MotorTransport:
