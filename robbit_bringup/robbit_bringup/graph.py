@@ -113,6 +113,9 @@ def sim_graph(record: bool = True, hardware: str = 'sim', ports: dict | None = N
         NodeSpec('mocap_node', 'robbit_sim', 'mocap_node', ('mocap/pose',), ('sim/state',))
     )
     subscribes = ('hw/motor/command', 'hw/servo/command')
+    # emulated: the Arduino emulator already holds a new pulse width to the next 20 ms servo
+    # frame (wall clock) before it reaches hw/servo/command; the sim must not add a second one.
+    sim_parameters = (('servo.frame_period', 0.0),) if hardware == 'emulated' else ()
     nodes.append(
         NodeSpec(
             'sim_node',
@@ -121,6 +124,7 @@ def sim_graph(record: bool = True, hardware: str = 'sim', ports: dict | None = N
             ('/clock', 'hw/motor/feedback', 'sim/state'),
             subscribes,
             use_sim_time=False,
+            parameters=sim_parameters,
         )
     )
     return nodes

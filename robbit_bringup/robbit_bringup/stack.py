@@ -142,6 +142,18 @@ class Monitor:
         )
         self.node.create_subscription(BrakeEvent, 'brake/events', self.events.append, events_qos)
         self._rclpy = rclpy
+        self._probes: set[str] = set()
+        self.probe_counts: dict[str, int] = {}
+
+    def probe(self, topic: str, msg_type, qos) -> None:
+        """Count messages on `topic` (discounted in missing_endpoints): --hardware emulated."""
+        self._probes.add(graph.qualify(topic))
+        self.probe_counts[topic] = 0
+
+        def count(_msg, topic=topic):
+            self.probe_counts[topic] += 1
+
+        self.node.create_subscription(msg_type, topic, count, qos)
 
     def _on_clock(self, msg):
         self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
@@ -172,7 +184,12 @@ class Monitor:
         return missing
 
     def _own_topics(self):
-        return {'/clock', f'{graph.NAMESPACE}/sim/state', f'{graph.NAMESPACE}/brake/events'}
+        return {
+            '/clock',
+            f'{graph.NAMESPACE}/sim/state',
+            f'{graph.NAMESPACE}/brake/events',
+            *self._probes,
+        }
 
     def call_trigger(self, service: str, timeout: float = 5.0) -> bool | None:
         """Call a std_srvs/Trigger service if it exists; None when there is no such service."""
@@ -262,6 +279,11 @@ def parse_args(argv):
         parser.error('--duration must be a positive number of seconds')
     if not (args.realtime_factor > 0 and math.isfinite(args.realtime_factor)):
         parser.error('--realtime-factor must be positive')
+    if args.hardware == 'emulated' and args.pacing == 'lockstep':
+        parser.error(
+            '--pacing lockstep does not apply to --hardware emulated: the serial drivers cycle '
+            'at their own rate on the wall clock; use realtime'
+        )
     if args.hardware == 'real':
         parser.error(
             '--hardware real runs the drivers against the robot, not the sim: see '
@@ -328,6 +350,8 @@ def run(args) -> int:
     signal.signal(signal.SIGTERM, on_signal)
 
     monitor = Monitor()
+    if args.hardware == 'emulated':
+        _probe_serial_links(monitor)
     children: list[Child] = []
     died: list[tuple[str, int]] = []
     summary = None
@@ -339,6 +363,8 @@ def run(args) -> int:
                 Child(spec, commands[spec.name], log_dir / f'{spec.name}.log', args.verbose)
             )
         _wait_for_graph(monitor, nodes[:-1], children, stop_requested)
+        if args.hardware == 'emulated':
+            _wait_for_serial_links(monitor, children, stop_requested)
         children.append(Child(sim, commands[sim.name], log_dir / f'{sim.name}.log', args.verbose))
         _wait_for_graph(monitor, nodes, children, stop_requested)
         if monitor.call_trigger(f'{graph.NAMESPACE}/sim_node/start') is False:
@@ -397,6 +423,47 @@ def run(args) -> int:
         if args.summary_json:
             args.summary_json.write_text(json.dumps(summary, indent=2))
     return 1 if (died or failed or summary is None) else 0
+
+
+def _probe_serial_links(monitor):
+    """--hardware emulated: watch the two serial links come up (before any child starts).
+
+    `encoder` flows once motor_driver has brought the emulated EPOS2 up (its cycle thread runs
+    on the wall clock, before the sim starts); `hw/servo/command` is the emulated Arduino's
+    safe pulse after brake_trigger opened its port and saw READY.
+    """
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+    from robbit_msgs.msg import EncoderState, HwServoCommand
+
+    monitor.probe('encoder', EncoderState, qos_profile_sensor_data)
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    monitor.probe('hw/servo/command', HwServoCommand, reliable)
+
+
+def _wait_for_serial_links(monitor, children, stop_requested):
+    """Hold the sim until both serial links carry data (the EPOS2 cycles, the servo is up)."""
+    end = time.monotonic() + CONNECT_TIMEOUT
+    while True:
+        waiting = [topic for topic, n in monitor.probe_counts.items() if n == 0]
+        if not waiting:
+            print('stack: serial links up (EPOS2 cycling, brake servo READY)', flush=True)
+            return
+        for child in children:
+            if not child.running():
+                raise StackError(
+                    f'{child.name} exited with code {child.proc.returncode} while the serial '
+                    f'links were coming up (log: {child.log_path})'
+                )
+        if stop_requested.is_set():
+            raise StackError('stopped before the serial links were up')
+        if time.monotonic() > end:
+            raise StackError(
+                f'serial links not up after {CONNECT_TIMEOUT:.0f} s: nothing on '
+                + ', '.join(waiting)
+                + ' (see the motor_driver / brake_trigger / *_emulator logs)'
+            )
+        monitor.spin_once(0.1)
 
 
 def _wait_for_graph(monitor, nodes, children, stop_requested):
