@@ -28,6 +28,7 @@ from collections import deque
 from dataclasses import dataclass
 import math
 import signal
+import threading
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
@@ -283,8 +284,13 @@ class MocapNode(Node):
                 self.published += 1
 
 
+# SIGINT/SIGTERM only set this flag (an exception raised from a signal handler inside
+# rclpy's C++ take comes out as a RuntimeError and a traceback instead).
+_STOP = threading.Event()
+
+
 def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+    _STOP.set()
 
 
 def main(args=None) -> None:
@@ -297,7 +303,7 @@ def main(args=None) -> None:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         # bounded waits: our SIGINT/SIGTERM handler only runs between them
-        while rclpy.ok():
+        while rclpy.ok() and not _STOP.is_set():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

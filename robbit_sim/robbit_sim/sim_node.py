@@ -42,6 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 import signal
+import threading
 import time
 
 from rcl_interfaces.msg import SetParametersResult
@@ -476,7 +477,7 @@ class SimNode(Node):
             if self._command_stamp_ns < 0:
                 wake = min(next_resend, wake)
             executor.spin_once(timeout_sec=max(0.0, min(wake - now, 0.05)))
-            if self._reset_requested or self._values['pacing'] != 'lockstep':
+            if self._reset_requested or self._values['pacing'] != 'lockstep' or _STOP.is_set():
                 return
 
     def _wait_realtime(self, executor) -> None:
@@ -539,7 +540,7 @@ class SimNode(Node):
 
     def run(self, executor, until_sim_time: float | None = None) -> None:
         """The loop: publish period k, wait per pacing, step to k + 1; until shutdown."""
-        while self.context.ok():
+        while self.context.ok() and not _STOP.is_set():
             if not self._running or not self._clock_subscribers_ready():
                 executor.spin_once(timeout_sec=0.05)
                 continue
@@ -577,8 +578,13 @@ class SimNode(Node):
                 return
 
 
+# SIGINT/SIGTERM only set this flag: an exception raised from a signal handler inside
+# rclpy's C++ take (pybind11) comes out as a RuntimeError and a traceback instead.
+_STOP = threading.Event()
+
+
 def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+    _STOP.set()
 
 
 def main(args=None) -> None:
