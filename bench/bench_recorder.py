@@ -3,9 +3,10 @@
 Runs the real recorder executable and a publisher process (this file with `publish`) that sends
 the stack's topic mix at a speed factor of its rates: 1 kHz each of encoder, sim/state,
 hw/motor/feedback, hw/motor/command, motor/torque_setpoint and /clock, 250 Hz mocap/pose,
-100 Hz motor/state, 4 Hz brake/events (≈ 6.35 k msg/s at factor 1). All reliable with deep
-histories so that "sent" is "delivered", except mocap (best effort, as in the stack; its loss
-is reported). For each factor it prints what was sent, what the bag holds, the rates, and
+100 Hz motor/state, 4 Hz brake/events (≈ 6.35 k msg/s at factor 1), with the stack's QoS:
+encoder, hw/motor/feedback and mocap/pose best effort (their loss is reported), the rest
+reliable with deep publisher histories so that "sent" means "delivered" (any shortfall there
+is a recorder drop). For each factor it prints what was sent, what the bag holds, the rates, and
 whether anything was dropped. Usage: python bench/bench_recorder.py [SECONDS] [FACTORS...]
 """
 
@@ -19,6 +20,7 @@ import tempfile
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+SENSOR = {'encoder', 'hw/motor/feedback', 'mocap/pose'}  # sensor-data QoS, as in the stack
 RATES = {  # topic: (type, messages per 1 ms step divisor)
     'encoder': ('robbit_msgs/msg/EncoderState', 1),
     'sim/state': ('robbit_msgs/msg/RobotState', 1),
@@ -47,7 +49,7 @@ def publish(seconds: float, factor: float) -> None:
     for topic, (type_name, _) in RATES.items():
         pkg, kind, name = type_name.split('/')
         cls = getattr(importlib.import_module(f'{pkg}.{kind}'), name)
-        qos = qos_profile_sensor_data if topic == 'mocap/pose' else reliable
+        qos = qos_profile_sensor_data if topic in SENSOR else reliable
         pubs[topic], msgs[topic] = node.create_publisher(cls, topic, qos), cls()
     clock_pub = node.create_publisher(Clock, '/clock', reliable)
     # /clock: the recorder's own subscription plus rclpy's TimeSource (use_sim_time).
@@ -77,7 +79,7 @@ def publish(seconds: float, factor: float) -> None:
                 sent[topic] += 1
     end = time.monotonic()
     for topic, pub in [*pubs.items(), ('/clock', clock_pub)]:
-        if topic != 'mocap/pose':
+        if topic not in SENSOR:
             pub.wait_for_all_acked(Duration(seconds=30))
     print('RESULT ' + json.dumps({'sent': sent, 'seconds': end - start}), flush=True)
     node.destroy_node()
@@ -124,10 +126,11 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             payload += len(message.data)
     sent = {('/clock' if t == '/clock' else '/robbit/' + t): n for t, n in result['sent'].items()}
+    sensor = {'/robbit/' + t for t in SENSOR}
     dropped = {
         t: n - counts.get(t, 0)
         for t, n in sent.items()
-        if t != '/robbit/mocap/pose' and counts.get(t, 0) != n
+        if t not in sensor and counts.get(t, 0) != n
     }
     total = sum(counts.values())
     return {
@@ -139,7 +142,7 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
         'mb_per_s': payload / result['seconds'] / 1e6,
         'file_mb': bag.stat().st_size / 1e6,
         'dropped_reliable': dropped,
-        'mocap_loss': sent['/robbit/mocap/pose'] - counts.get('/robbit/mocap/pose', 0),
+        'sensor_loss': sum(sent[t] - counts.get(t, 0) for t in sensor),
     }
 
 
@@ -179,7 +182,7 @@ def main() -> None:
                 f'factor {factor:g}: offered {r["offered_rate"]:.0f} msg/s, recorded '
                 f'{r["recorded"]}/{r["sent"]} = {r["msg_per_s"]:.0f} msg/s, '
                 f'{r["mb_per_s"]:.2f} MB/s payload, file {r["file_mb"]:.2f} MB (zstd), '
-                f'mocap (best effort) lost {r["mocap_loss"]}; {verdict}',
+                f'best-effort streams lost {r["sensor_loss"]}; reliable: {verdict}',
                 flush=True,
             )
 

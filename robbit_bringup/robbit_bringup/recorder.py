@@ -35,7 +35,6 @@ import pathlib
 import signal
 import subprocess
 import sys
-import time
 
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
@@ -438,6 +437,9 @@ class Recorder(Node):
             'durability': durability,
             'publishers_seen': -1,
             'received': 0,
+            'msg_type': msg_type,
+            'stamped': stamped,
+            'is_clock': is_clock,
         }
         self.records[name] = record
         if is_clock and self._clock_only is not None:
@@ -499,6 +501,26 @@ class Recorder(Node):
             log_time = self.clock_ns
         self.bag.write(name, data, log_time, log_time if source is None else source)
 
+    def drain(self) -> int:
+        """Take everything still queued in the subscriptions (after the spin loop ended)."""
+        total = 0
+        while True:
+            taken = 0
+            for name, record in list(self.records.items()):
+                subscription = record['subscription']
+                while True:
+                    with subscription.handle:
+                        message = subscription.handle.take_message(record['msg_type'], True)
+                    if message is None:
+                        break
+                    self._on_message(
+                        name, message[0], message[1], record['stamped'], record['is_clock']
+                    )
+                    taken += 1
+            total += taken
+            if not taken:
+                return total
+
     def close(self) -> dict[str, int]:
         """Write what is held, finish the file; returns the per-topic counts."""
         if self.pending:  # the clock never started: header stamps are the best time we have
@@ -528,13 +550,11 @@ def main(args=None) -> int:
         executor.add_node(node)
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
-        # Drain: keep taking until nothing arrived for 0.1 s (at most 3 s).
-        deadline = time.monotonic() + 3.0
-        last, quiet_since = -1, time.monotonic()
-        while time.monotonic() < deadline and time.monotonic() - quiet_since < 0.1:
-            executor.spin_once(timeout_sec=0.02)
-            if node.received != last:
-                last, quiet_since = node.received, time.monotonic()
+        # Drain: what DDS already holds (every sample the publishers saw acknowledged), then
+        # once more after a moment for samples still in flight.
+        node.drain()
+        executor.spin_once(timeout_sec=0.1)
+        node.drain()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (FileExistsError, OSError, ValueError) as error:
