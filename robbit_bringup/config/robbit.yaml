@@ -14,7 +14,7 @@
     compression: zstd            # zstd | lz4 | none
     run_parameters: ''           # YAML/JSON text or file path: written to the robbit record
     discovery_period: 0.2        # [s] wall clock
-    queue_depth: 1000            # subscription history [messages]
+    queue_depth: 10000           # subscription history [messages]
     overwrite: false
     fsync: false
 

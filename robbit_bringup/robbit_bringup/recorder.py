@@ -237,10 +237,10 @@ class Recorder(Node):
         ).value
         self.queue_depth = self.declare_parameter(
             'queue_depth',
-            1000,
+            10000,
             ParameterDescriptor(
-                description='subscription history depth [messages] (rosbag2 uses 10; a deeper '
-                'queue absorbs Python scheduling hiccups at 1 kHz)',
+                description='subscription history depth [messages] (rosbag2 uses 10; 10000 holds '
+                '10 s of a 1 kHz topic while the process is starved of CPU)',
                 integer_range=[IntegerRange(from_value=1, to_value=100000)],
                 read_only=True,
             ),
