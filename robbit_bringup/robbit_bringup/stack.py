@@ -365,7 +365,16 @@ def run(args) -> int:
         _wait_for_graph(monitor, nodes[:-1], children, stop_requested)
         if args.hardware == 'emulated':
             _wait_for_serial_links(monitor, children, stop_requested)
-        children.append(Child(sim, commands[sim.name], log_dir / f'{sim.name}.log', args.verbose))
+        # The sim holds t = 0 until every /clock subscriber now in the graph has matched it:
+        # a node whose clock starts late would see time jump and trip its watchdog, and
+        # lockstep runs would stop being identical.
+        clock_subscribers = monitor.node.count_subscribers('/clock')
+        sim_command = [
+            *commands[sim.name],
+            '-p',
+            f'wait_for_clock_subscribers:={clock_subscribers}',
+        ]
+        children.append(Child(sim, sim_command, log_dir / f'{sim.name}.log', args.verbose))
         _wait_for_graph(monitor, nodes, children, stop_requested)
         if monitor.call_trigger(f'{graph.NAMESPACE}/sim_node/start') is False:
             raise StackError('sim_node refused to start (see its log)')
@@ -400,8 +409,16 @@ def run(args) -> int:
                 monitor, monitor.sim_time - sim_start, time.monotonic() - wall_start
             )
     finally:
-        # The sim first (nothing new is produced), the recorder last (it sees everything).
-        order = sorted(children, key=lambda c: (c.name != 'sim_node', c.name == 'recorder'))
+        # The sim first (nothing new is produced), the recorder last (it sees everything);
+        # device emulators after the drivers, which zero the current through them on exit.
+        order = sorted(
+            children,
+            key=lambda c: (
+                c.name != 'sim_node',
+                c.name == 'recorder',
+                c.spec.executable.endswith('_emulator'),
+            ),
+        )
         codes = {}
         for child in order:
             was_running = child.running()
