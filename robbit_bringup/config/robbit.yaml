@@ -102,7 +102,17 @@
   ros__parameters:
     use_sim_time: true
     executor: events              # events (rclpy C++ EventsExecutor) | single_threaded
-    transport: topic              # topic: hw/motor/command + hw/motor/feedback
+    transport: topic              # topic: hw/motor/command + hw/motor/feedback | epos2 (serial)
+    # transport epos2 only (docs/hardware.md; the stack's --hardware emulated sets the port):
+    port: /dev/ttyUSB0            # EPOS2 serial port (prefer /dev/serial/by-id/...)
+    baud: 115200                  # [bit/s] RS232 115200; usb_v2 1000000
+    node_id: 1
+    framing: rs232_v1             # rs232_v1 | usb_v2
+    poll_rate: 1000.0             # [Hz] wall, upper bound on EPOS2 cycles/s (0: link-limited)
+    timeout: 0.5                  # [s] per byte / frame wait (maxon default)
+    retries: 3                    # extra tries per transaction
+    resync_delay: 0.5             # [s] after a timeout, > EPOS2 frame timeout 0x2005
+    recovery_period: 1.0          # [s] wall, bring-up retry after a link/device error
     gear_ratio: 2.4               # motor turns per flywheel turn
     torque_constant: 0.0534       # [N*m/A], motor side
     counts_per_revolution: 2000   # [counts/motor rev] = sim epos2.counts_per_revolution
@@ -128,7 +138,14 @@
     max_relative_speed: 187.0     # [rad/s]
     servo_engage_us: 1600         # [us] = sim servo.engage_pulse_us
     servo_release_us: 1500        # [us] = sim servo.release_pulse_us
-    servo_link: topic             # topic: hw/servo/command
+    servo_link: topic             # topic: hw/servo/command | serial (Arduino line protocol)
+    # servo_link serial only (docs/hardware.md; --hardware emulated sets the port):
+    servo_port: /dev/ttyACM0      # Arduino serial port (prefer /dev/serial/by-id/...)
+    servo_baud: 115200            # [bit/s]
+    servo_reply_timeout: 0.1      # [s] wall, per command try
+    servo_retries: 2              # extra tries per command
+    servo_ready_timeout: 3.0      # [s] wall, READY after the open-reset
+    servo_reopen_period: 1.0      # [s] wall, reopen after a port/command error
     encoder_timeout: 0.02         # [s]
     stale_brake: release          # release | engage
     enabled: true

@@ -145,13 +145,14 @@ class Monitor:
         self._probes: set[str] = set()
         self.probe_counts: dict[str, int] = {}
 
-    def probe(self, topic: str, msg_type, qos) -> None:
-        """Count messages on `topic` (discounted in missing_endpoints): --hardware emulated."""
+    def probe(self, label: str, topic: str, msg_type, qos, accept=None) -> None:
+        """Count messages on `topic` that `accept` (discounted in missing_endpoints)."""
         self._probes.add(graph.qualify(topic))
-        self.probe_counts[topic] = 0
+        self.probe_counts[label] = 0
 
-        def count(_msg, topic=topic):
-            self.probe_counts[topic] += 1
+        def count(msg, label=label):
+            if accept is None or accept(msg):
+                self.probe_counts[label] += 1
 
         self.node.create_subscription(msg_type, topic, count, qos)
 
@@ -446,23 +447,41 @@ def _probe_serial_links(monitor):
     """--hardware emulated: watch the two serial links come up (before any child starts).
 
     `encoder` flows once motor_driver has brought the emulated EPOS2 up (its cycle thread runs
-    on the wall clock, before the sim starts); `hw/servo/command` is the emulated Arduino's
-    safe pulse after brake_trigger opened its port and saw READY.
+    on the wall clock, before the sim starts). The servo link sends one command once the
+    Arduino said READY (the safe width) and logs its OK: /rosout keeps the last messages
+    (transient local), so a late match still sees it, where the single pulse on
+    hw/servo/command could be missed.
     """
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from rcl_interfaces.msg import Log
+    from rclpy.qos import (
+        DurabilityPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+        qos_profile_sensor_data,
+    )
 
-    from robbit_msgs.msg import EncoderState, HwServoCommand
+    from robbit_msgs.msg import EncoderState
 
-    monitor.probe('encoder', EncoderState, qos_profile_sensor_data)
-    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    monitor.probe('hw/servo/command', HwServoCommand, reliable)
+    monitor.probe('encoder (EPOS2 cycling)', 'encoder', EncoderState, qos_profile_sensor_data)
+    rosout = QoSProfile(
+        depth=1000,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+    monitor.probe(
+        'brake servo OK (/rosout)',
+        '/rosout',
+        Log,
+        rosout,
+        lambda m: m.name.endswith('brake_trigger') and m.msg.startswith('servo W '),
+    )
 
 
 def _wait_for_serial_links(monitor, children, stop_requested):
     """Hold the sim until both serial links carry data (the EPOS2 cycles, the servo is up)."""
     end = time.monotonic() + CONNECT_TIMEOUT
     while True:
-        waiting = [topic for topic, n in monitor.probe_counts.items() if n == 0]
+        waiting = [label for label, n in monitor.probe_counts.items() if n == 0]
         if not waiting:
             print('stack: serial links up (EPOS2 cycling, brake servo READY)', flush=True)
             return
