@@ -32,6 +32,7 @@ from robbit_bringup import graph
 
 STOP_TIMEOUT = 10.0  # s of wall time a child gets to exit after SIGINT before SIGKILL
 CONNECT_TIMEOUT = 30.0  # s of wall time for discovery of the whole graph
+ECHO_PROBLEMS = 5  # warning/error lines of a child echoed to our stdout (all are in its log)
 
 
 class StackError(RuntimeError):
@@ -71,6 +72,7 @@ class Child:
             env={**os.environ, 'PYTHONUNBUFFERED': '1'},
             start_new_session=True,  # our signals reach it only when we forward them
         )
+        self.problems = 0  # warning/error/fatal lines seen in the output
         self._thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
         self._thread.start()
         print(f'stack: started {spec.name} (pid {self.proc.pid})', flush=True)
@@ -81,8 +83,13 @@ class Child:
                 log.write(line)
                 log.flush()
                 text = line.decode(errors='replace').rstrip()
-                if echo or '[WARN]' in text or '[ERROR]' in text or '[FATAL]' in text:
+                problem = '[WARN]' in text or '[ERROR]' in text or '[FATAL]' in text
+                if problem:
+                    self.problems += 1
+                if echo or (problem and self.problems <= ECHO_PROBLEMS) or '[FATAL]' in text:
                     print(f'[{self.spec.name}] {text}', flush=True)
+                elif problem and self.problems == ECHO_PROBLEMS + 1:
+                    print(f'[{self.spec.name}] (further warnings and errors: {self.log_path})')
 
     @property
     def name(self) -> str:
@@ -427,6 +434,11 @@ def run(args) -> int:
             if not was_running and child.name not in dict(died):
                 died.append((child.name, codes[child.name]))
         monitor.close()
+    for child in children:
+        if child.problems > ECHO_PROBLEMS:
+            print(
+                f'stack: {child.name} logged {child.problems} warnings/errors ({child.log_path})'
+            )
     for name_, code in died:
         print(f'stack: {name_} exited early with code {code} (log: {log_dir / (name_ + ".log")})')
     failed = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
