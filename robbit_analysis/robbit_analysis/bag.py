@@ -36,27 +36,153 @@ class BagError(Exception):
     """A bag that cannot be read as asked (missing, not MCAP, truncated)."""
 
 
+_PRIMITIVE_DTYPES = {
+    'bool': '?',
+    'byte': 'u1',
+    'char': 'u1',
+    'int8': 'i1',
+    'uint8': 'u1',
+    'int16': 'i2',
+    'uint16': 'u2',
+    'int32': 'i4',
+    'uint32': 'u4',
+    'float32': 'f4',
+    'int64': 'i8',
+    'uint64': 'u8',
+    'float64': 'f8',
+}
+
+
+def parse_ros2msg(name: str, text: str) -> dict[str, list[tuple[str, str]]]:
+    """{type: [(field type, field name), ...]} of a ros2msg schema (root under `name`)."""
+    types, current = {}, name
+    types[current] = []
+    for line in text.splitlines():
+        if line.startswith('MSG:'):
+            current = line.split()[1]
+            types[current] = []
+            continue
+        line = line.split('#', 1)[0].strip()
+        if not line or line.startswith('==='):
+            continue
+        parts = line.split()
+        if len(parts) < 2 or '=' in parts[1] or (len(parts) > 2 and parts[2].startswith('=')):
+            continue  # constants
+        types[current].append((parts[0], parts[1]))
+    return types
+
+
+def _resolve(types: dict, field_type: str, package: str) -> str | None:
+    candidates = [field_type, f'{package}/{field_type}']
+    if field_type.count('/') == 2:  # pkg/msg/Type
+        pkg, _, leaf = field_type.split('/')
+        candidates.append(f'{pkg}/{leaf}')
+    for candidate in candidates:
+        if candidate in types:
+            return candidate
+        pkg, _, leaf = candidate.partition('/')
+        if f'{pkg}/msg/{leaf}' in types:
+            return f'{pkg}/msg/{leaf}'
+    return None
+
+
+def fixed_layout(type_name: str, schema_text: str, sample: bytes):
+    """{field path: (offset, dtype)} of a CDR message laid out like `sample`, or None.
+
+    Only for messages of scalar fields plus at most one string (e.g. header.frame_id): then
+    every message of the same length has the same offsets, and fields are read for all
+    messages at once with numpy. CDR aligns each primitive to its size, counted from the end
+    of the 4-byte encapsulation header.
+    """
+    types = parse_ros2msg(type_name, schema_text)
+    if len(sample) < 4 or not sample[1] & 1:
+        return None  # big-endian or empty: use the decoder
+    layout, strings = {}, 0
+    pos = 4
+
+    def walk(tname: str, prefix: str) -> bool:
+        nonlocal pos, strings
+        package = tname.split('/')[0]
+        for ftype, fname in types[tname]:
+            if '[' in ftype or '<' in ftype:
+                return False  # arrays, sequences, bounded strings
+            if ftype in ('string', 'wstring'):
+                strings += 1
+                pos = 4 + (-(-(pos - 4) // 4)) * 4
+                if ftype == 'wstring' or strings > 1 or pos + 4 > len(sample):
+                    return False
+                length = int.from_bytes(sample[pos : pos + 4], 'little')
+                pos += 4 + length
+                continue
+            if ftype in _PRIMITIVE_DTYPES:
+                dtype = np.dtype(_PRIMITIVE_DTYPES[ftype]).newbyteorder('<')
+                pos = 4 + (-(-(pos - 4) // dtype.itemsize)) * dtype.itemsize
+                layout[prefix + fname] = (pos, dtype)
+                pos += dtype.itemsize
+                continue
+            nested = _resolve(types, ftype, package)
+            if nested is None or not walk(nested, prefix + fname + '.'):
+                return False
+        return True
+
+    if not walk(type_name, '') or pos > len(sample):
+        return None
+    return layout
+
+
 @dataclass
 class TopicData:
-    """One topic's messages in time order: decoded objects plus time arrays [ns]."""
+    """One topic's messages in log-time order: raw CDR, time arrays [ns], fields on demand."""
 
     name: str
     type: str
-    messages: list = field(default_factory=list)
+    raw: list = field(default_factory=list)
     log_time_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     publish_time_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     stamp_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    schema: object = None  # mcap Schema: decoder and layout come from it
+    _messages: list | None = None
+    _layout: dict | None = None
+    _matrix: np.ndarray | None = None
 
     def __len__(self) -> int:
-        return len(self.messages)
+        return len(self.raw)
 
     @property
     def t(self) -> np.ndarray:
         """Sample times [s] (header.stamp, else log time)."""
         return self.stamp_ns * 1e-9
 
+    @property
+    def messages(self) -> list:
+        """Every message decoded by mcap_ros2 (from the embedded definition), cached."""
+        if self._messages is None:
+            decoder = DecoderFactory().decoder_for('cdr', self.schema)
+            self._messages = [decoder(data) for data in self.raw]
+        return self._messages
+
+    def _fast(self):
+        """(layout, uint8 matrix) when every message has the same fixed layout, else None."""
+        if self._layout is None:
+            self._layout = {}
+            if self.raw and self.schema is not None and self.schema.encoding == 'ros2msg':
+                size = len(self.raw[0])
+                if all(len(d) == size for d in self.raw):
+                    layout = fixed_layout(self.type, self.schema.data.decode(), self.raw[0])
+                    if layout:
+                        self._layout = layout
+                        self._matrix = np.frombuffer(b''.join(self.raw), np.uint8).reshape(
+                            len(self.raw), size
+                        )
+        return (self._layout, self._matrix) if self._layout else None
+
     def field(self, path: str, dtype=float) -> np.ndarray:
         """A field as an array, e.g. 'x', 'pose.position.x', 'in_contact'."""
+        fast = self._fast()
+        if fast is not None and path in fast[0]:
+            offset, ftype = fast[0][path]
+            column = fast[1][:, offset : offset + ftype.itemsize]
+            return np.ascontiguousarray(column).view(ftype).ravel().astype(dtype)
         names = path.split('.')
 
         def get(msg):
@@ -64,7 +190,21 @@ class TopicData:
                 msg = getattr(msg, name)
             return msg
 
-        return np.fromiter((get(m) for m in self.messages), dtype=dtype, count=len(self.messages))
+        return np.fromiter((get(m) for m in self.messages), dtype=dtype, count=len(self))
+
+    def _stamps(self) -> np.ndarray | None:
+        """header.stamp (or Clock.clock) of every message [ns], None if the type has none."""
+        if not self.raw:
+            return None
+        for prefix in ('header.stamp.', 'clock.'):
+            fast = self._fast()
+            if fast is not None and prefix + 'sec' in fast[0]:
+                sec = self.field(prefix + 'sec', np.int64)
+                return sec * 1_000_000_000 + self.field(prefix + 'nanosec', np.int64)
+        first = self.messages[0]
+        if _stamp_ns(first) is None:
+            return None
+        return np.array([_stamp_ns(m) for m in self.messages], np.int64)
 
 
 @dataclass
@@ -104,21 +244,18 @@ def _stamp_ns(msg) -> int | None:
 
 
 def _finish(topics: dict[str, TopicData], rows: dict[str, list]) -> dict[str, TopicData]:
+    """rows[name] = [(log_time, publish_time, raw bytes)] in any order -> sorted TopicData."""
     for name, items in rows.items():
         data = topics[name]
         if not items:
             continue
         log_time = np.array([r[0] for r in items], np.int64)
         publish = np.array([r[1] for r in items], np.int64)
-        stamps = [_stamp_ns(r[2]) for r in items]
-        stamp = np.array([s if s is not None else lt for s, lt in zip(stamps, log_time)], np.int64)
         order = np.argsort(log_time, kind='stable')
-        data.log_time_ns, data.publish_time_ns, data.stamp_ns = (
-            log_time[order],
-            publish[order],
-            stamp[order],
-        )
-        data.messages = [items[i][2] for i in order]
+        data.log_time_ns, data.publish_time_ns = log_time[order], publish[order]
+        data.raw = [items[i][2] for i in order]
+        stamps = data._stamps()
+        data.stamp_ns = data.log_time_ns.copy() if stamps is None else stamps
     return topics
 
 
@@ -182,16 +319,22 @@ def _read_indexed(path: pathlib.Path, topics) -> Run:
             if summary is None:
                 raise BagError(f'{path}: no summary section; use --salvage')
             result = {
-                c.topic: TopicData(c.topic, summary.schemas[c.schema_id].name)
+                c.topic: TopicData(
+                    c.topic, summary.schemas[c.schema_id].name, schema=summary.schemas[c.schema_id]
+                )
                 for c in summary.channels.values()
                 if _selected(c.topic, topics) and c.schema_id in summary.schemas
             }
             rows = {name: [] for name in result}
             if result:
-                for _schema, channel, message, decoded in reader.iter_decoded_messages(
-                    topics=list(result), log_time_order=True
+                # File order (sorted per topic in _finish): a log-time merge costs more than
+                # the decoding.
+                for _schema, channel, message in reader.iter_messages(
+                    topics=list(result), log_time_order=False
                 ):
-                    rows[channel.topic].append((message.log_time, message.publish_time, decoded))
+                    rows[channel.topic].append(
+                        (message.log_time, message.publish_time, message.data)
+                    )
             metadata = {}
             for record in reader.iter_metadata():
                 metadata[record.name] = dict(record.metadata)  # the last record of a name wins
@@ -285,20 +428,18 @@ def _salvage_report(path, messages, used, chunk_bytes_per_message) -> dict:
 
 def _read_stream(path: pathlib.Path, topics) -> Run:
     schemas, channels, messages, metadata_records, used = _scan(path)
-    factory = DecoderFactory()
-    decoders, result = {}, {}
+    result, channel_topics = {}, {}
     for channel in channels.values():
         schema = schemas.get(channel.schema_id)
         if schema is None or not _selected(channel.topic, topics):
             continue
-        decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
-        result[channel.topic] = TopicData(channel.topic, schema.name)
+        result[channel.topic] = TopicData(channel.topic, schema.name, schema=schema)
+        channel_topics[channel.id] = channel.topic
     rows = {name: [] for name in result}
     for message in messages:
-        decoder = decoders.get(message.channel_id)
-        if decoder is not None:
-            topic = channels[message.channel_id].topic
-            rows[topic].append((message.log_time, message.publish_time, decoder(message.data)))
+        topic = channel_topics.get(message.channel_id)
+        if topic is not None:
+            rows[topic].append((message.log_time, message.publish_time, message.data))
     metadata = {m.name: dict(m.metadata) for m in metadata_records}
     density = (used / len(messages)) if messages else None
     run = Run(path, _finish(result, rows), metadata)

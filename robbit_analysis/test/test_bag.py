@@ -108,3 +108,49 @@ def test_salvage_of_a_file_cut_anywhere_is_a_prefix(tmp_path):
         'bytes_lost': 0,
         'messages': 400,
     }
+
+
+@pytest.mark.parametrize('type_name', ['RobotState', 'BrakeEvent', 'HwMotorFeedback'])
+def test_fixed_layout_fast_path_equals_the_decoder(tmp_path, type_name):
+    """Fields read with numpy at computed CDR offsets equal mcap_ros2's decoded values."""
+    from rclpy.serialization import serialize_message
+
+    from robbit_bringup.mcap_writer import McapBagWriter
+    import robbit_msgs.msg
+    from robbit_testing import filled_message
+
+    cls = getattr(robbit_msgs.msg, type_name)
+    writer = McapBagWriter(tmp_path / 'f.mcap')
+    writer.add_topic('/t', f'robbit_msgs/msg/{type_name}')
+    for i in range(30):
+        writer.write('/t', serialize_message(filled_message(cls, seed=i)), log_time=i)
+    writer.close()
+    topic = read_bag(tmp_path / 'f.mcap').topic('/t')
+    layout, _ = topic._fast()
+    assert 'header.stamp.sec' in layout
+    for path, (_, dtype) in layout.items():
+        names = path.split('.')
+        want = []
+        for msg in topic.messages:
+            for name in names:
+                msg = getattr(msg, name)
+            want.append(msg)
+        assert (topic.field(path, dtype) == np.array(want, dtype=dtype)).all(), path
+    assert (topic.stamp_ns == [(1000 + i) * 10**9 + 123456789 + i for i in range(30)]).all()
+
+
+def test_two_strings_fall_back_to_the_decoder(tmp_path):
+    from rclpy.serialization import serialize_message
+
+    from robbit_bringup.mcap_writer import McapBagWriter
+    from robbit_msgs.msg import MotorState
+
+    writer = McapBagWriter(tmp_path / 'm.mcap')
+    writer.add_topic('/m', 'robbit_msgs/msg/MotorState')
+    for i, fault in enumerate(['', 'overcurrent', 'x']):
+        writer.write('/m', serialize_message(MotorState(current=0.5 * i, fault=fault)), i)
+    writer.close()
+    topic = read_bag(tmp_path / 'm.mcap').topic('/m')
+    assert topic._fast() is None
+    assert list(topic.field('current')) == [0.0, 0.5, 1.0]
+    assert [m.fault for m in topic.messages] == ['', 'overcurrent', 'x']
