@@ -10,6 +10,11 @@ so no ROS install or typestore is needed.
 - ``salvage_file(src, dst)`` rewrites a truncated file as a valid, indexed MCAP (like
   ``mcap recover``), readable by rosbags and ``ros2 bag``.
 
+Speed: messages are kept as raw CDR; ``TopicData.field`` reads a field of every message at once
+with numpy at its CDR offset when the type has a fixed layout (scalars plus one string, e.g.
+RobotState, PoseStamped), and falls back to the mcap_ros2 decoder otherwise (MotorState with
+its two strings); both give the same values (tested).
+
 Times: ``stamp_ns`` is ``header.stamp`` when the type has one (when the sample was taken), else
 the log time; ``log_time_ns`` is when the recorder received it (sim time in the stack).
 """
