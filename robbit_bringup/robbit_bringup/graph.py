@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import os
 
 NAMESPACE = '/robbit'
+SERIAL_ENCODER_TIMEOUT = 0.1  # [s] brake_trigger encoder_timeout over the serial EPOS2 link
 
 # Topics of the stack, relative to the namespace (absolute ones start with '/').
 RECORDED_TOPICS = (
@@ -106,7 +107,14 @@ def sim_graph(record: bool = True, hardware: str = 'sim', ports: dict | None = N
                 'brake_trigger',
                 ('motor/torque_setpoint', 'brake/command', 'brake/events'),
                 ('encoder',),
-                parameters=(('servo_link', 'serial'), ('servo_port', ports['servo'])),
+                # encoder samples come at the EPOS2 cycle rate (a few ms on the emulator, 10-20 ms
+                # on the robot's RS232, more on a loaded host), not every 1 ms: 20 ms would be
+                # only a few cycles and flag normal jitter as a stale encoder.
+                parameters=(
+                    ('servo_link', 'serial'),
+                    ('servo_port', ports['servo']),
+                    ('encoder_timeout', SERIAL_ENCODER_TIMEOUT),
+                ),
             ),
         ]
     nodes.append(
