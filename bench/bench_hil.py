@@ -20,6 +20,7 @@ ptys) for --duration s of sim time each, --repeat times, and reads every bag:
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import pathlib
@@ -70,7 +71,8 @@ def analyse_bag(bag: pathlib.Path, limit: float, gain: float = GAIN) -> dict:
                     locks.append((_seconds(msg.header.stamp), prev.flywheel_velocity))
                 prev = msg
             elif conn.topic == '/robbit/encoder':
-                encoder_stamps.append(_seconds(msg.header.stamp))
+                if _seconds(msg.header.stamp) > 0.0:  # not the cycles before the sim started
+                    encoder_stamps.append(_seconds(msg.header.stamp))
             elif msg.cycle_rate > 0:
                 cycle_rates.append(msg.cycle_rate)
     events.sort()
@@ -82,7 +84,9 @@ def analyse_bag(bag: pathlib.Path, limit: float, gain: float = GAIN) -> dict:
         later = [t for t, _ in locks if t >= t_event]
         if later and later[0] - t_event < 0.5:
             delays.append(later[0] - t_event)
+    encoder_stamps.sort()
     span = (encoder_stamps[-1] - encoder_stamps[0]) if len(encoder_stamps) > 1 else 0.0
+    gaps = sorted(b - a for a, b in itertools.pairwise(encoder_stamps))
 
     def stats(values):
         if not values:
@@ -94,6 +98,8 @@ def analyse_bag(bag: pathlib.Path, limit: float, gain: float = GAIN) -> dict:
         'lock_overshoot': stats(lock_over),
         'lock_delay': stats(delays),
         'encoder_rate': (len(encoder_stamps) - 1) / span if span > 0 else 0.0,
+        'encoder_gap_p99': gaps[int(0.99 * (len(gaps) - 1))] if gaps else 0.0,
+        'encoder_gap_max': gaps[-1] if gaps else 0.0,
         'cycle_rate_median': statistics.median(cycle_rates) if cycle_rates else 0.0,
     }
 
@@ -152,7 +158,10 @@ def main() -> None:
                 f'{fmt(result["event_overshoot"])}; lock overshoot '
                 f'{fmt(result["lock_overshoot"])}; event->lock '
                 f'{fmt(result["lock_delay"], 1e3, " ms")}; encoder '
-                f'{result["encoder_rate"]:.0f}/s, cycle_rate {result["cycle_rate_median"]:.0f}/s',
+                f'{result["encoder_rate"]:.0f}/s (gap p99 '
+                f'{result["encoder_gap_p99"] * 1e3:.0f} ms, max '
+                f'{result["encoder_gap_max"] * 1e3:.0f} ms), cycle_rate '
+                f'{result["cycle_rate_median"]:.0f}/s',
                 flush=True,
             )
     (args.out / 'bench_hil.json').write_text(json.dumps(rows, indent=2))

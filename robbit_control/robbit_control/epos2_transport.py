@@ -18,6 +18,7 @@ The transport declares its own parameters on the node (only when it is selected)
 from __future__ import annotations
 
 from collections.abc import Callable
+import sys
 import threading
 import time
 
@@ -28,6 +29,19 @@ from robbit_control.params import declare
 from robbit_control.transports import MotorFeedback
 
 FRAMINGS = (FRAMING_V1, FRAMING_V2)
+GIL_SWITCH_INTERVAL = 0.0005  # [s]
+REPORT_PERIOD = 5.0  # [s] wall clock
+
+
+def prefer_io_threads() -> None:
+    """Shorten the GIL switch interval (CPython default 5 ms) for the link threads.
+
+    The node's executor thread runs Python callbacks at 1-2 kHz (/clock, setpoints); a link
+    thread woken by a byte waits up to one switch interval for the GIL, at every turnaround
+    (20 per EPOS2 cycle over RS232 V1). 0.5 ms keeps that wait below the wire time.
+    """
+    if sys.getswitchinterval() > GIL_SWITCH_INTERVAL:
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
 
 
 def declare_parameters(node: Node) -> dict:
@@ -153,6 +167,12 @@ class Epos2Transport:
         self.failures = 0
         self._cause = ''  # the cycle error that started a recovery
         self._last_logged = ''
+        self._next_report = time.monotonic() + REPORT_PERIOD
+        self._report_time = time.monotonic()
+        self._report_cycles = 0
+        self._slowest_cycle = 0.0
+        self.last_report = ''
+        prefer_io_threads()
         self._thread = threading.Thread(target=self._run, name='epos2-cycle', daemon=True)
         self._thread.start()
 
@@ -216,6 +236,32 @@ class Epos2Transport:
         )
         return True
 
+    def _report(self, now: float) -> None:
+        """Every REPORT_PERIOD s: cycles/s and transaction latency (debug: 'ros2 run ...
+        --log-level debug'; info when a cycle took longer than 50 ms)."""
+        stats = self.device.client.stats
+        latencies = sorted(stats.latencies)
+        stats.latencies.clear()
+        cycles = self.device.cycles - self._report_cycles
+        rate = cycles / max(now - self._report_time, 1e-9)
+        self._report_cycles, self._report_time = self.device.cycles, now
+        self._next_report = now + REPORT_PERIOD
+        slow = self._slowest_cycle
+        self._slowest_cycle = 0.0
+        if not latencies:
+            return
+        p50 = latencies[len(latencies) // 2]
+        text = (
+            f'EPOS2 {rate:.0f} cycles/s; transaction p50 {p50 * 1e3:.2f} ms, '
+            f'max {latencies[-1] * 1e3:.1f} ms; slowest cycle {slow * 1e3:.1f} ms; '
+            f'{stats.retries} retries, {stats.timeouts} timeouts'
+        )
+        self.last_report = text
+        if slow > 0.05:
+            self._log.info(text)
+        else:
+            self._log.debug(text)
+
     def _run(self) -> None:
         device = self.device
         period = 1.0 / self.poll_rate if self.poll_rate > 0 else 0.0
@@ -230,6 +276,7 @@ class Epos2Transport:
                 setpoint = self._setpoint_ma
             try:
                 sample = device.cycle(setpoint)
+                self._slowest_cycle = max(self._slowest_cycle, device.last_cycle_duration)
             except Epos2Error:
                 self.failures += 1
                 self._log.error(f'EPOS2 {self.port}: {device.fault}; current zeroed, recovering')
@@ -246,6 +293,9 @@ class Epos2Transport:
                     None,
                 )
             )
+            now = time.monotonic()
+            if now >= self._next_report:
+                self._report(now)
             if period:
                 next_cycle += period
                 delay = next_cycle - time.monotonic()

@@ -18,6 +18,7 @@ import threading
 
 from rclpy.node import Node
 
+from robbit_control.epos2_transport import prefer_io_threads
 from robbit_control.links import PULSE_MAX_US, PULSE_MIN_US
 from robbit_control.params import declare
 from robbit_control.servo_link import ServoLink, ServoLinkError, ServoNackError
@@ -116,6 +117,7 @@ class SerialServoLink:
         self.errors = 0
         self.last_rtt = 0.0
         self.max_rtt = 0.0
+        prefer_io_threads()
         self._thread = threading.Thread(target=self._run, name='servo-link', daemon=True)
         self._thread.start()
 
