@@ -39,17 +39,33 @@ def publish(seconds: float, factor: float) -> None:
 
     import rclpy
     from rclpy.duration import Duration
-    from rclpy.qos import QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
+    from rclpy.qos import (
+        QoSDurabilityPolicy,
+        QoSProfile,
+        QoSReliabilityPolicy,
+        qos_profile_sensor_data,
+    )
     from rosgraph_msgs.msg import Clock
 
     rclpy.init()
     node = rclpy.create_node('bench_publisher', namespace='/robbit')
     reliable = QoSProfile(depth=5000, reliability=QoSReliabilityPolicy.RELIABLE)
+    events = QoSProfile(
+        depth=5000,
+        reliability=QoSReliabilityPolicy.RELIABLE,
+        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+    )
     pubs, msgs = {}, {}
     for topic, (type_name, _) in RATES.items():
         pkg, kind, name = type_name.split('/')
         cls = getattr(importlib.import_module(f'{pkg}.{kind}'), name)
-        qos = qos_profile_sensor_data if topic in SENSOR else reliable
+        qos = (
+            qos_profile_sensor_data
+            if topic in SENSOR
+            else events
+            if topic == 'brake/events'
+            else reliable
+        )
         pubs[topic], msgs[topic] = node.create_publisher(cls, topic, qos), cls()
     clock_pub = node.create_publisher(Clock, '/clock', reliable)
     # /clock: the recorder's own subscription plus rclpy's TimeSource (use_sim_time).
@@ -58,6 +74,8 @@ def publish(seconds: float, factor: float) -> None:
         and clock_pub.get_subscription_count() >= 2
     ):
         rclpy.spin_once(node, timeout_sec=0.05)
+    print('READY', flush=True)
+    sys.stdin.readline()  # go: the recorder's readers have matched every publisher
     sent = dict.fromkeys([*RATES, '/clock'], 0)
     steps = int(seconds * 1000)
     start = time.monotonic()
@@ -93,6 +111,7 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
     from robbit_testing import resolve_executable
 
     bag = workdir / f'bench_{factor:g}.mcap'
+    recorder_log = workdir / f'recorder_{factor:g}.log'
     recorder = subprocess.Popen(
         [
             str(resolve_executable('robbit_bringup', 'recorder')),
@@ -106,18 +125,24 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
             '-p',
             'overwrite:=true',
         ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        stdout=open(recorder_log, 'w'),  # noqa: SIM115 - the child keeps it
+        stderr=subprocess.STDOUT,
         start_new_session=True,
     )
-    out = subprocess.run(
+    publisher = subprocess.Popen(
         [sys.executable, __file__, 'publish', str(seconds), str(factor)],
-        capture_output=True,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
         text=True,
-        check=True,
-        timeout=seconds * 20 + 120,
     )
-    result = json.loads(next(ln for ln in out.stdout.splitlines() if ln.startswith('RESULT '))[7:])
+    assert publisher.stdout.readline().strip() == 'READY'
+    topics = ['/clock', *('/robbit/' + t for t in RATES)]
+    while not all(f'matched 1 publisher(s) on {t}' in recorder_log.read_text() for t in topics):
+        time.sleep(0.05)  # the recorder logs the reader side of each match
+    publisher.stdin.write('go\n')
+    publisher.stdin.flush()
+    stdout, _ = publisher.communicate(timeout=seconds * 20 + 120)
+    result = json.loads(next(ln for ln in stdout.splitlines() if ln.startswith('RESULT '))[7:])
     recorder.send_signal(signal.SIGINT)
     recorder.wait(60)
     counts, payload = {}, 0

@@ -347,6 +347,7 @@ class Recorder(Node):
                 self._subscribe(name, type_name, reliability, durability)
 
     def discover(self) -> None:
+        self._report_matches()
         for name, types in self.get_topic_names_and_types():
             if name in self.skipped:
                 continue
@@ -395,6 +396,19 @@ class Recorder(Node):
             if name not in self.bag.topics:
                 self._register(name, publishers)
 
+    def _report_matches(self) -> None:
+        """Log when a subscription's matched publishers change (the reader side of a match).
+
+        A publisher may see the recorder matched before the recorder's reader has matched it,
+        and a volatile reader drops what was written before its side matched; whoever must
+        not lose the first messages can wait for this line.
+        """
+        for name, record in self.records.items():
+            matched = record['subscription'].get_publisher_count()
+            if matched != record['matched']:
+                record['matched'] = matched
+                self.get_logger().info(f'matched {matched} publisher(s) on {name}')
+
     def _subscribe(self, name: str, type_name: str, reliability: str, durability: str):
         try:
             msg_type = message_class(type_name)
@@ -436,6 +450,7 @@ class Recorder(Node):
             'reliability': reliability,
             'durability': durability,
             'publishers_seen': -1,
+            'matched': 0,
             'received': 0,
             'msg_type': msg_type,
             'stamped': stamped,

@@ -85,6 +85,7 @@ def publish_main(argv):
     parser.add_argument('--period', type=float, default=0.002)
     parser.add_argument('--forever', action='store_true', help='keep publishing until stopped')
     parser.add_argument('--clock-subscribers', type=int, default=2)
+    parser.add_argument('--wait-go', action='store_true', help='after READY, wait for "go"')
     args = parser.parse_args(argv)
 
     rclpy.init()
@@ -116,6 +117,8 @@ def publish_main(argv):
     while not recorder_ready():
         rclpy.spin_once(node, timeout_sec=0.05)
     print('READY', flush=True)
+    if args.wait_go:
+        sys.stdin.readline()  # the test says go once the recorder's readers have matched us
 
     sent = dict.fromkeys(['/clock', *TOPICS], 0)
     index = 0
@@ -160,13 +163,29 @@ def start_publisher(tmp_path, *args):
 
     log = open(tmp_path / 'publisher.log', 'w')  # noqa: SIM115 - closed by the caller's stop
     proc = subprocess.Popen(
-        [sys.executable, __file__, 'publish', *args],
+        [sys.executable, __file__, 'publish', '--wait-go', *args],
+        stdin=subprocess.PIPE,
         stdout=log,
         stderr=subprocess.STDOUT,
         env={**os.environ, 'PYTHONUNBUFFERED': '1', 'PYTHONPATH': _TESTS_PATH},
         start_new_session=True,
     )
     return proc, tmp_path / 'publisher.log'
+
+
+def release_publisher(publisher, log, recorder, topics):
+    """READY (the publisher sees the recorder), then the recorder sees each publisher: go."""
+    wait_for_line(log, 'READY', proc=publisher)
+    lines = [f'matched 1 publisher(s) on {t}' for t in topics]
+    end = time.monotonic() + 30
+    while not all(line in recorder.output() for line in lines):
+        assert time.monotonic() < end, f'recorder never matched all of {topics}'
+        time.sleep(0.05)  # polling the recorder's log for a condition
+    publisher.stdin.write(b'go\n')
+    publisher.stdin.flush()
+
+
+ALL_RECORDED = ['/clock', *('/robbit/' + t for t in TOPICS)]
 
 
 def wait_for_line(path, prefix, timeout=60.0, proc=None):
@@ -231,6 +250,7 @@ def test_round_trip_counts_and_fields(ros_processes, tmp_path):
     count = 120
     publisher, log = start_publisher(tmp_path, '--count', str(count))
     try:
+        release_publisher(publisher, log, recorder, ALL_RECORDED)
         sent = json.loads(wait_for_line(log, 'SENT', proc=publisher))
         assert recorder.stop() == 0, recorder.output()
     finally:
@@ -320,7 +340,7 @@ def test_kill_9_leaves_a_salvageable_file(ros_processes, tmp_path):
     recorder = start_recorder(ros_processes, bag, flush_period=flush_period)
     publisher, log = start_publisher(tmp_path, '--forever', '--period', '0.004')
     try:
-        wait_for_line(log, 'READY', proc=publisher)
+        release_publisher(publisher, log, recorder, ALL_RECORDED)
         # Publish for a while (about 2 s of messages), then kill the recorder hard.
         end = time.monotonic() + 30
         while time.monotonic() < end:
@@ -371,6 +391,7 @@ def test_every_topic_in_system_time(ros_processes, tmp_path):
     recorder = start_recorder(ros_processes, bag, use_sim_time=False, topics=["'*'"])
     publisher, log = start_publisher(tmp_path, '--count', '30', '--clock-subscribers', '1')
     try:
+        release_publisher(publisher, log, recorder, ALL_RECORDED)
         sent = json.loads(wait_for_line(log, 'SENT', proc=publisher))
         assert recorder.stop() == 0
     finally:
