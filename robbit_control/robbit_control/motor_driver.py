@@ -253,9 +253,16 @@ class MotorDriver(Node):
         self.state_pub.publish(msg)
 
     def stop(self) -> None:
-        """Zero current before the node goes (shutdown, Ctrl-C, SIGTERM)."""
-        self.controller.stop()
-        self.transport.close()
+        """Zero current before the node goes (shutdown, Ctrl-C, SIGTERM, external shutdown).
+
+        Each step on its own: when the ROS context is already gone the topic transport cannot
+        publish any more, but a serial transport must still write 0 mA to the drive.
+        """
+        for step in (self.controller.stop, self.transport.close):
+            try:
+                step()
+            except Exception as exc:  # shutdown must go on to the next step
+                self.get_logger().error(f'zero current on shutdown: {step.__qualname__}: {exc}')
         self.get_logger().info('zero current commanded on shutdown')
 
 
@@ -280,8 +287,7 @@ def main(args=None) -> None:
         raise SystemExit(1) from None
     finally:
         if node is not None:
-            if rclpy.ok():
-                node.stop()
+            node.stop()
             node.destroy_node()
         rclpy.try_shutdown()
 
