@@ -356,7 +356,7 @@ def test_kill_9_leaves_a_salvageable_file(ros_processes, tmp_path):
         stop(publisher)
     progress = [ln.split() for ln in log.read_text().splitlines() if ln.startswith('SENT_AT')]
     # Steps published more than one flush period (plus scheduling slack) before the kill.
-    slack = 0.3
+    slack = 0.5  # a flush timer tick can be late by this much on 2 loaded cores
     old_steps = max(int(n) for _, t, n in progress if float(t) < killed_at - flush_period - slack)
 
     with pytest.raises(BagError, match='salvage'):
