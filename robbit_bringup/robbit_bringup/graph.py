@@ -83,6 +83,7 @@ def sim_graph(record: bool = True, hardware: str = 'sim', ports: dict | None = N
                 'epos2_emulator',
                 ('hw/motor/command',),
                 ('hw/motor/feedback',),
+                use_sim_time=False,  # stamps come from the feedback it serves, no /clock needed
                 parameters=(('link_path', ports['epos2']),),
             ),
             NodeSpec(

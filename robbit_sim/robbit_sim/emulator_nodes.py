@@ -65,6 +65,7 @@ class Epos2EmulatorNode(_EmulatorNode):
         )
         self._lock = threading.Lock()
         self._feedback = (0, 0, 0)
+        self._stamp = None  # header stamp (sim time) of the latest feedback
         self._command_pub = self.create_publisher(HwMotorCommand, 'hw/motor/command', COMMAND_QOS)
         self.create_subscription(
             HwMotorFeedback, 'hw/motor/feedback', self._on_feedback, qos_profile_sensor_data
@@ -81,6 +82,7 @@ class Epos2EmulatorNode(_EmulatorNode):
     def _on_feedback(self, msg: HwMotorFeedback):
         with self._lock:
             self._feedback = (msg.position_counts, msg.velocity_rpm, msg.current_ma)
+            self._stamp = msg.header.stamp
 
     def _read_feedback(self):
         with self._lock:
@@ -88,7 +90,11 @@ class Epos2EmulatorNode(_EmulatorNode):
 
     def _on_current(self, current_ma: int):  # emulator thread
         msg = HwMotorCommand()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        # Sim time of the sample the drive last served: commands line up with the sim's
+        # clock in the bag without this node subscribing to the 1 kHz /clock.
+        with self._lock:
+            stamp = self._stamp
+        msg.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
         msg.current_ma = int(current_ma)
         self._command_pub.publish(msg)
 
