@@ -31,7 +31,7 @@ import serial
 
 from .epos2.client import PORT_ERRORS
 
-MAX_LINE = 31           # characters before '\n'; the sketch's buffer is 32 bytes
+MAX_LINE = 31  # characters before '\n'; the sketch's buffer is 32 bytes
 SEQ_MODULO = 256
 VERBS = ('B', 'W', 'P', 'Q')
 STATES = ('E', 'R', 'U')
@@ -40,6 +40,7 @@ BANNER = 'robbit-brake'
 
 
 # ---------------------------------------------------------------------------- grammar
+
 
 @dataclass(frozen=True)
 class Ready:
@@ -58,7 +59,7 @@ class Ok:
 
 @dataclass(frozen=True)
 class Err:
-    seq: int | None      # None: the Arduino could not read the seq ('-')
+    seq: int | None  # None: the Arduino could not read the seq ('-')
     code: str
 
 
@@ -133,6 +134,7 @@ def parse_reply(line: str) -> Ready | Ok | Err | None:
 
 # ---------------------------------------------------------------------------- host link
 
+
 class ServoLinkError(Exception):
     """Base of the servo link errors; ``str()`` is meant for a fault field."""
 
@@ -156,10 +158,10 @@ class ServoPortError(ServoLinkError):
 @dataclass(frozen=True)
 class ServoReply:
     seq: int
-    state: str           # E, R or U
-    pulse_us: int        # pulse the Arduino now commands
-    t_ms: int            # Arduino millis() when it acted
-    rtt: float           # host round-trip time of this command [s]
+    state: str  # E, R or U
+    pulse_us: int  # pulse the Arduino now commands
+    t_ms: int  # Arduino millis() when it acted
+    rtt: float  # host round-trip time of this command [s]
 
 
 @dataclass
@@ -180,9 +182,16 @@ class ServoLink:
     boot banner after the open-reset [s] (an Uno with Optiboot takes about 0.5 s).
     """
 
-    def __init__(self, port: str, baud: int = 115200, reply_timeout: float = 0.1,
-                 retries: int = 2, ready_timeout: float = 3.0, poll: float = 0.005,
-                 serial_factory=None) -> None:
+    def __init__(
+        self,
+        port: str,
+        baud: int = 115200,
+        reply_timeout: float = 0.1,
+        retries: int = 2,
+        ready_timeout: float = 3.0,
+        poll: float = 0.005,
+        serial_factory=None,
+    ) -> None:
         self.port = port
         self.baud = baud
         self.reply_timeout = reply_timeout
@@ -205,8 +214,14 @@ class ServoLink:
         """
         self.close()
         try:
-            self._serial = self._factory(self.port, baudrate=self.baud, timeout=self.poll,
-                                         write_timeout=1.0, xonxoff=False, rtscts=False)
+            self._serial = self._factory(
+                self.port,
+                baudrate=self.baud,
+                timeout=self.poll,
+                write_timeout=1.0,
+                xonxoff=False,
+                rtscts=False,
+            )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise ServoPortError(f'cannot open servo port {self.port}: {exc}') from exc
         self._buffer.clear()
@@ -220,13 +235,14 @@ class ServoLink:
             if isinstance(reply, Ready):
                 self.ready = reply
                 return reply
-            self.stats.garbage_lines += 1   # boot noise, a bootloader byte, a stale reply
+            self.stats.garbage_lines += 1  # boot noise, a bootloader byte, a stale reply
         try:
             self.ping()
         except ServoLinkError as exc:
             raise ServoTimeoutError(
                 f'servo link {self.port}: no READY within {self.ready_timeout:.1f} s '
-                f'and no answer to a ping ({exc})') from exc
+                f'and no answer to a ping ({exc})'
+            ) from exc
         return None
 
     def close(self) -> None:
@@ -288,7 +304,8 @@ class ServoLink:
                 return outcome
             last = outcome
         raise ServoTimeoutError(
-            f'servo command {verb} failed after {1 + self.retries} tries: {last}')
+            f'servo command {verb} failed after {1 + self.retries} tries: {last}'
+        )
 
     def _drain(self) -> None:
         """Handle lines that arrived between commands (a READY after a reboot, late replies)."""
@@ -321,11 +338,13 @@ class ServoLink:
                 return f'no reply within {self.reply_timeout * 1e3:.0f} ms'
             reply = parse_reply(line)
             if isinstance(reply, Ok) and reply.seq == seq:
-                return ServoReply(seq, reply.state, reply.pulse_us, reply.t_ms,
-                                  time.perf_counter() - start)
+                return ServoReply(
+                    seq, reply.state, reply.pulse_us, reply.t_ms, time.perf_counter() - start
+                )
             if isinstance(reply, Err) and reply.seq == seq:
-                raise ServoNackError(f'Arduino refused command seq {seq}: {reply.code}',
-                                     reply.code)
+                raise ServoNackError(
+                    f'Arduino refused command seq {seq}: {reply.code}', reply.code
+                )
             if isinstance(reply, Err) and reply.seq is None:
                 self.stats.damaged_commands += 1
                 return f'command line damaged ({reply.code})'
