@@ -36,6 +36,7 @@ from robbit_control.links import PULSE_MAX_US, PULSE_MIN_US, SERVO_LINKS, make_s
 from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
 from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
 from robbit_control.params import check_choices, declare, make_executor, pending
+from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
 STALE_BRAKE_STATES = ('release', 'engage')
@@ -65,7 +66,7 @@ def _stamp_seconds(stamp) -> float:
 NODE_NAME = 'brake_trigger'
 
 
-class BrakeTrigger(Node):
+class BrakeTrigger(CountedPublishers, Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self.add_on_set_parameters_callback(self._validate_parameters)

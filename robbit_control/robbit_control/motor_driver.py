@@ -28,6 +28,7 @@ from robbit_control.motor import (
     flywheel_torque,
 )
 from robbit_control.params import check_choices, declare, make_executor, pending
+from robbit_control.published import CountedPublishers
 from robbit_control.transports import MOTOR_TRANSPORTS, MotorFeedback, make_motor_transport
 from robbit_msgs.msg import EncoderState, MotorCommand, MotorState
 
@@ -37,7 +38,7 @@ STATUSWORD_FAULT = 0x0008  # CiA 402 statusword bit 3
 NODE_NAME = 'motor_driver'
 
 
-class MotorDriver(Node):
+class MotorDriver(CountedPublishers, Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self.add_on_set_parameters_callback(self._validate_parameters)

@@ -40,6 +40,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
+from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import RobotState
 
 from .mocap_frames import planar_to_pose, quaternion_multiply, small_rotation_quaternion
@@ -159,7 +160,7 @@ def _to_msg(frame: MocapFrame, frame_id: str) -> PoseStamped:
     return msg
 
 
-class MocapNode(Node):
+class MocapNode(CountedPublishers, Node):
     def __init__(self) -> None:
         super().__init__('mocap_node')
         self._names = {s.name for s in MOCAP_SPECS}

@@ -55,6 +55,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand, RobotState
 
 from .devices import Epos2Model, ServoModel
@@ -230,7 +231,7 @@ def build_hardware(values: dict) -> SimulatedHardware:
 # ROS node
 
 
-class SimNode(Node):
+class SimNode(CountedPublishers, Node):
     """The hardware stand-in; `run()` is its loop (pacing needs more than a timer)."""
 
     def __init__(self) -> None:
