@@ -48,9 +48,11 @@ def bench_grid(n, processes):
     wall = time.perf_counter() - start
     cells = n * n
     found = int(np.isin(grid.status, ('stable', 'unstable')).sum())
-    print(f'fixed points {n}x{n} on {processes} process(es): {wall:.1f} s, '
-          f'{cells / wall:.0f} cells/s, {found / wall:.0f} admissible fixed points/s '
-          f'({found} of {cells} cells)')
+    print(
+        f'fixed points {n}x{n} on {processes} process(es): {wall:.1f} s, '
+        f'{cells / wall:.0f} cells/s, {found / wall:.0f} admissible fixed points/s '
+        f'({found} of {cells} cells)'
+    )
     return wall / cells
 
 
@@ -60,11 +62,21 @@ def bench_sweep(robots, duration, processes_label, **kwargs):
         torque = np.linspace(0.1, 0.3, robots)
         limit = np.full(robots, 0.058)
         start = time.perf_counter()
-        sweep.run_sweep(torque, limit, duration, tmp, window=duration / 2, progress=False,
-                        chunk_size=max(1, robots // 2), **kwargs)
+        sweep.run_sweep(
+            torque,
+            limit,
+            duration,
+            tmp,
+            window=duration / 2,
+            progress=False,
+            chunk_size=max(1, robots // 2),
+            **kwargs,
+        )
         wall = time.perf_counter() - start
-    print(f'sweep {robots} robots x {duration:g} s ({processes_label}): {wall:.1f} s, '
-          f'{robots * steps / wall:,.0f} run*steps/s')
+    print(
+        f'sweep {robots} robots x {duration:g} s ({processes_label}): {wall:.1f} s, '
+        f'{robots * steps / wall:,.0f} run*steps/s'
+    )
 
 
 def main():
@@ -82,13 +94,21 @@ def main():
         print(f'  -> 150x150 on {cores} cores: {per_cell * 22500 / 60:.1f} min (measured)')
     else:
         per_cell = bench_grid(60, cores)
-        print(f'  -> 150x150 on {cores} cores: {per_cell * 22500 / 60:.1f} min (projected '
-              'from 60x60; target <= 10 min)')
+        print(
+            f'  -> 150x150 on {cores} cores: {per_cell * 22500 / 60:.1f} min (projected '
+            'from 60x60; target <= 10 min)'
+        )
     bench_sweep(64, 2.0, f'{cores} local processes', workers=cores)
     if not args.no_dask:
         from distributed import LocalCluster
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                          host='127.0.0.1', dashboard_address=None) as cluster:
+
+        with LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host='127.0.0.1',
+            dashboard_address=None,
+        ) as cluster:
             bench_sweep(64, 2.0, '2-worker LocalCluster', scheduler=cluster.scheduler_address)
 
 

@@ -33,8 +33,17 @@ import numpy as np
 
 from robbit_analysis.theory.cube import cube_lever, cube_speed
 
-SWEEP_COLUMNS = ('torque', 'impulse_limit', 'speed', 'impulse_per_distance', 'hop_frequency',
-                 'period', 'first_brake_time', 'gait', 'flight_fraction')
+SWEEP_COLUMNS = (
+    'torque',
+    'impulse_limit',
+    'speed',
+    'impulse_per_distance',
+    'hop_frequency',
+    'period',
+    'first_brake_time',
+    'gait',
+    'flight_fraction',
+)
 GAIT_TOLERANCE = 0.02
 GAIT_STRIDES = 8
 
@@ -54,7 +63,8 @@ def parse_range(text, name):
             raise ValueError
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f'{name}: expected A or A:B:N (N a positive integer), got {text!r}') from None
+            f'{name}: expected A or A:B:N (N a positive integer), got {text!r}'
+        ) from None
     if not np.all(np.isfinite(values)):
         raise argparse.ArgumentTypeError(f'{name}: values must be finite, got {text!r}')
     return values
@@ -69,14 +79,23 @@ def classify_gait(strides, tolerance=GAIT_TOLERANCE, last=GAIT_STRIDES):
     if np.all(np.abs(s - s.mean()) <= tolerance * s.mean()):
         return 'period-1'
     even, odd = s[0::2], s[1::2]
-    if (np.all(np.abs(even - even.mean()) <= tolerance * even.mean())
-            and np.all(np.abs(odd - odd.mean()) <= tolerance * odd.mean())):
+    if np.all(np.abs(even - even.mean()) <= tolerance * even.mean()) and np.all(
+        np.abs(odd - odd.mean()) <= tolerance * odd.mean()
+    ):
         return 'period-2'
     return 'irregular'
 
 
-def simulate_chunk(torque, impulse_limit, duration, window, robot=None, hold_time=0.1,
-                   release_delay=0.05, return_events=False):
+def simulate_chunk(
+    torque,
+    impulse_limit,
+    duration,
+    window,
+    robot=None,
+    hold_time=0.1,
+    release_delay=0.05,
+    return_events=False,
+):
     """Run one batch of controls from rest; returns a list of row dicts (SWEEP_COLUMNS).
 
     torque [N*m], impulse_limit [N*m*s]: equal-length 1-D arrays; duration, window [s];
@@ -91,9 +110,16 @@ def simulate_chunk(torque, impulse_limit, duration, window, robot=None, hold_tim
     limit = np.asarray(impulse_limit, dtype=float)
     n = torque.size
     sim = Simulator(params, n)
-    cycle = MsiCycle(MsiParams(torque=torque, impulse_limit=limit, hold_time=hold_time,
-                               release_delay=release_delay,
-                               impulse_gain=params.impulse_gain), n)
+    cycle = MsiCycle(
+        MsiParams(
+            torque=torque,
+            impulse_limit=limit,
+            hold_time=hold_time,
+            release_delay=release_delay,
+            impulse_gain=params.impulse_gain,
+        ),
+        n,
+    )
     steps = round(duration / params.dt)
     window_start = steps - round(min(window, duration) / params.dt)
     events = [[] for _ in range(n)]
@@ -121,15 +147,19 @@ def simulate_chunk(torque, impulse_limit, duration, window, robot=None, hold_tim
         dx = float(x_end[j] - x_start[j])
         times = in_window[:, 0]
         strides = np.diff(times)
-        rows.append(dict(
-            torque=float(torque[j]), impulse_limit=float(limit[j]),
-            speed=dx / t_window,
-            impulse_per_distance=float(in_window[:, 2].sum() / dx) if dx > 0 else math.nan,
-            hop_frequency=len(times) / t_window,
-            period=float(strides.mean()) if strides.size else math.nan,
-            first_brake_time=float(ev[0, 0]) if len(ev) else math.nan,
-            gait=classify_gait(strides),
-            flight_fraction=float(airborne[j]) / (steps - window_start)))
+        rows.append(
+            dict(
+                torque=float(torque[j]),
+                impulse_limit=float(limit[j]),
+                speed=dx / t_window,
+                impulse_per_distance=float(in_window[:, 2].sum() / dx) if dx > 0 else math.nan,
+                hop_frequency=len(times) / t_window,
+                period=float(strides.mean()) if strides.size else math.nan,
+                first_brake_time=float(ev[0, 0]) if len(ev) else math.nan,
+                gait=classify_gait(strides),
+                flight_fraction=float(airborne[j]) / (steps - window_start),
+            )
+        )
     if return_events:
         return rows, events
     return rows
@@ -156,10 +186,13 @@ class ChunkStore:
             if old.get('digest') != digest:
                 raise SystemExit(
                     f'{self.dir} holds chunks of a different sweep configuration; use another '
-                    '--out directory or delete it')
+                    '--out directory or delete it'
+                )
         else:
-            _atomic_write(manifest, json.dumps({'digest': digest, 'config': config},
-                                               indent=1, sort_keys=True))
+            _atomic_write(
+                manifest,
+                json.dumps({'digest': digest, 'config': config}, indent=1, sort_keys=True),
+            )
 
     def path(self, index):
         return self.dir / f'chunk-{index:05d}.csv'
@@ -184,18 +217,32 @@ def _atomic_write(path, text):
 
 def _rows_to_csv(rows, columns):
     import io
+
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(columns), extrasaction='ignore',
-                            lineterminator='\n')
+    writer = csv.DictWriter(
+        buf, fieldnames=list(columns), extrasaction='ignore', lineterminator='\n'
+    )
     writer.writeheader()
     for row in rows:
         writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
     return buf.getvalue()
 
 
-def run_sweep(torque, impulse_limit, duration, out_dir, window=10.0, robot=None,
-              chunk_size=64, workers=None, scheduler=None, progress=True, extra=None,
-              hold_time=0.1, release_delay=0.05):
+def run_sweep(
+    torque,
+    impulse_limit,
+    duration,
+    out_dir,
+    window=10.0,
+    robot=None,
+    chunk_size=64,
+    workers=None,
+    scheduler=None,
+    progress=True,
+    extra=None,
+    hold_time=0.1,
+    release_delay=0.05,
+):
     """Simulate every control (paired 1-D arrays) and write DIR/sweep.csv; returns
     (rows, computed chunk indices). extra: dict of per-control columns carried along
     (e.g. eig_max_abs, takeoff_angle of fixed-point actuations)."""
@@ -203,21 +250,40 @@ def run_sweep(torque, impulse_limit, duration, out_dir, window=10.0, robot=None,
     limit = np.asarray(impulse_limit, dtype=float).ravel()
     if torque.shape != limit.shape:
         raise ValueError('torque and impulse_limit must pair up')
-    settings = dict(duration=float(duration), window=float(window), robot=dict(robot or {}),
-                    hold_time=float(hold_time), release_delay=float(release_delay))
-    config = dict(settings, torque=torque.tolist(), impulse_limit=limit.tolist(),
-                  chunk_size=int(chunk_size))
+    settings = dict(
+        duration=float(duration),
+        window=float(window),
+        robot=dict(robot or {}),
+        hold_time=float(hold_time),
+        release_delay=float(release_delay),
+    )
+    config = dict(
+        settings, torque=torque.tolist(), impulse_limit=limit.tolist(), chunk_size=int(chunk_size)
+    )
     store = ChunkStore(out_dir, config)
     n_chunks = math.ceil(torque.size / chunk_size)
-    tasks = [(i, torque[i * chunk_size:(i + 1) * chunk_size],
-              limit[i * chunk_size:(i + 1) * chunk_size], settings)
-             for i in range(n_chunks) if not store.done(i)]
+    tasks = [
+        (
+            i,
+            torque[i * chunk_size : (i + 1) * chunk_size],
+            limit[i * chunk_size : (i + 1) * chunk_size],
+            settings,
+        )
+        for i in range(n_chunks)
+        if not store.done(i)
+    ]
     computed = []
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=n_chunks, initial=n_chunks - len(tasks), desc='sweep chunks',
-                   unit='chunk', file=sys.stderr)
+
+        bar = tqdm(
+            total=n_chunks,
+            initial=n_chunks - len(tasks),
+            desc='sweep chunks',
+            unit='chunk',
+            file=sys.stderr,
+        )
 
     def finished(index, rows):
         store.write(index, rows, SWEEP_COLUMNS)
@@ -227,6 +293,7 @@ def run_sweep(torque, impulse_limit, duration, out_dir, window=10.0, robot=None,
 
     if tasks and scheduler:
         from distributed import Client, as_completed
+
         with Client(scheduler) as client:
             futures = client.map(_run_chunk, tasks, pure=False)
             for future in as_completed(futures):
@@ -235,6 +302,7 @@ def run_sweep(torque, impulse_limit, duration, out_dir, window=10.0, robot=None,
         workers = workers or min(len(tasks), os.cpu_count() or 1)
         if workers > 1 and len(tasks) > 1:
             import multiprocessing
+
             with multiprocessing.get_context('spawn').Pool(workers) as pool:
                 for index, rows in pool.imap_unordered(_run_chunk, tasks):
                     finished(index, rows)
@@ -259,6 +327,7 @@ def plot_sweep(rows, path, robot=None, title=None):
     """Fig 7 analogue: speed over impulse per distance, |lambda|max as brightness when the
     rows carry eig_max_abs, and the cube lines of eq 21 (epsilon = 0 and 0.87)."""
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
@@ -271,22 +340,46 @@ def plot_sweep(rows, path, robot=None, title=None):
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
     if rows and 'eig_max_abs' in rows[0]:
         eig = np.array([float(r['eig_max_abs']) for r in rows])
-        sc = ax.scatter(ipd[ok], speed[ok], c=np.clip(eig[ok], 0.7, 1.5), cmap='cividis', s=18,
-                        edgecolors='k', linewidths=0.3, vmin=0.7, vmax=1.5)
+        sc = ax.scatter(
+            ipd[ok],
+            speed[ok],
+            c=np.clip(eig[ok], 0.7, 1.5),
+            cmap='cividis',
+            s=18,
+            edgecolors='k',
+            linewidths=0.3,
+            vmin=0.7,
+            vmax=1.5,
+        )
         fig.colorbar(sc, ax=ax, label='|λ|max of the fixed point (dark = stable)')
     else:
         gait = np.array([r['gait'] for r in rows])
-        for name, colour in (('period-1', 'tab:blue'), ('period-2', 'tab:orange'),
-                             ('irregular', 'tab:gray'), ('none', 'k')):
+        for name, colour in (
+            ('period-1', 'tab:blue'),
+            ('period-2', 'tab:orange'),
+            ('irregular', 'tab:gray'),
+            ('none', 'k'),
+        ):
             sel = ok & (gait == name)
             if sel.any():
                 ax.scatter(ipd[sel], speed[sel], s=14, color=colour, label=name)
     lever = cube_lever(params.radius, params.eccentricity)
     x = np.geomspace(max(0.05, np.nanmin(ipd[ok]) / 2) if ok.any() else 0.1, 20.0, 200)
     for eps, style in ((0.0, '-'), (0.87, '--')):
-        ax.plot(x, cube_speed(x, lever=lever, mass=params.mass, inertia=params.body_inertia,
-                              gravity=params.gravity, restitution=eps), style,
-                color='tab:blue', label=f'cube, eq 21, ε = {eps:g}')
+        ax.plot(
+            x,
+            cube_speed(
+                x,
+                lever=lever,
+                mass=params.mass,
+                inertia=params.body_inertia,
+                gravity=params.gravity,
+                restitution=eps,
+            ),
+            style,
+            color='tab:blue',
+            label=f'cube, eq 21, ε = {eps:g}',
+        )
     ax.set_xscale('log')
     top = np.nanmax(speed[ok]) if ok.any() else 1.0
     ax.set_ylim(0, 1.3 * top)
@@ -309,31 +402,53 @@ def _read_fixed_points(path, every, statuses):
     energies = sorted({float(r['takeoff_energy']) for r in rows})
     keep_a = set(angles[::every])
     keep_e = set(energies[::every])
-    chosen = [r for r in rows if float(r['takeoff_angle']) in keep_a
-              and float(r['takeoff_energy']) in keep_e and r['status'] in statuses]
+    chosen = [
+        r
+        for r in rows
+        if float(r['takeoff_angle']) in keep_a
+        and float(r['takeoff_energy']) in keep_e
+        and r['status'] in statuses
+    ]
     return chosen
 
 
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog='sweep', description='Run many controls from rest in the batch time-stepper '
-        '(robbit_sim + the stack\'s MsiCycle, ideal sensing) and write DIR/sweep.csv and '
-        'DIR/sweep.png (paper Fig 7).')
+        prog='sweep',
+        description='Run many controls from rest in the batch time-stepper '
+        "(robbit_sim + the stack's MsiCycle, ideal sensing) and write DIR/sweep.csv and "
+        'DIR/sweep.png (paper Fig 7).',
+    )
     parser.add_argument('--torque', help='torque T [N*m], A or A:B:N')
     parser.add_argument('--impulse-limit', help='impulse limit dzeta_lim [N*m*s], A or A:B:N')
-    parser.add_argument('--from-fixed-points', metavar='CSV',
-                        help='use the fixed-point actuations of a fixed_points.csv instead '
-                        '(adds eig_max_abs brightness to the plot)')
-    parser.add_argument('--every', type=int, default=1,
-                        help='with --from-fixed-points: every k-th angle and energy')
+    parser.add_argument(
+        '--from-fixed-points',
+        metavar='CSV',
+        help='use the fixed-point actuations of a fixed_points.csv instead '
+        '(adds eig_max_abs brightness to the plot)',
+    )
+    parser.add_argument(
+        '--every',
+        type=int,
+        default=1,
+        help='with --from-fixed-points: every k-th angle and energy',
+    )
     parser.add_argument('--duration', type=float, required=True, help='simulated time [s]')
-    parser.add_argument('--window', type=float, default=10.0,
-                        help='evaluation window at the end of the run [s] (default 10)')
+    parser.add_argument(
+        '--window',
+        type=float,
+        default=10.0,
+        help='evaluation window at the end of the run [s] (default 10)',
+    )
     parser.add_argument('--out', required=True, help='output directory')
     parser.add_argument('--scheduler', help='Dask scheduler address tcp://HOST:PORT')
     parser.add_argument('--workers', type=int, help='local processes (default: all cores)')
-    parser.add_argument('--chunk-size', type=int, default=64,
-                        help='robots per Simulator batch and per result chunk (default 64)')
+    parser.add_argument(
+        '--chunk-size',
+        type=int,
+        default=64,
+        help='robots per Simulator batch and per result chunk (default 64)',
+    )
     parser.add_argument('--brake-model', choices=('ideal', 'servo'), default='ideal')
     parser.add_argument('--mass-model', choices=('total', 'body'), default='total')
     parser.add_argument('--no-plot', action='store_true')
@@ -361,8 +476,10 @@ def main(argv=None):
             parser.error(f'{args.from_fixed_points}: no stable or unstable fixed points')
         torque = np.array([float(r['torque']) for r in chosen])
         limit = np.array([float(r['impulse_limit']) for r in chosen])
-        extra = {k: [r[k] for r in chosen] for k in ('takeoff_angle', 'takeoff_energy',
-                                                     'eig_max_abs', 'status')}
+        extra = {
+            k: [r[k] for r in chosen]
+            for k in ('takeoff_angle', 'takeoff_energy', 'eig_max_abs', 'status')
+        }
     else:
         if not (args.torque and args.impulse_limit):
             parser.error('give --torque and --impulse-limit (or --from-fixed-points)')
@@ -379,14 +496,25 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    rows, computed = run_sweep(torque, limit, args.duration, out, window=args.window,
-                               robot=robot, chunk_size=args.chunk_size, workers=args.workers,
-                               scheduler=args.scheduler, progress=not args.no_progress,
-                               extra=extra)
+    rows, computed = run_sweep(
+        torque,
+        limit,
+        args.duration,
+        out,
+        window=args.window,
+        robot=robot,
+        chunk_size=args.chunk_size,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+        extra=extra,
+    )
     wall = time.perf_counter() - start
-    print(f'sweep: {len(rows)} controls, {len(computed)} chunk(s) computed, '
-          f'{math.ceil(len(rows) / args.chunk_size) - len(computed)} reused, {wall:.1f} s '
-          f'-> {out / "sweep.csv"}')
+    print(
+        f'sweep: {len(rows)} controls, {len(computed)} chunk(s) computed, '
+        f'{math.ceil(len(rows) / args.chunk_size) - len(computed)} reused, {wall:.1f} s '
+        f'-> {out / "sweep.csv"}'
+    )
     if not args.no_plot:
         plot_sweep(rows, out / 'sweep.png', robot=robot)
         print(f'plot -> {out / "sweep.png"}')

@@ -32,8 +32,18 @@ def test_parse_range_and_cli_errors(capsys):
         with pytest.raises(Exception, match=r'expected A or A:B:N|finite'):
             sweep.parse_range(bad, '--torque')
     with pytest.raises(SystemExit) as exc:
-        sweep.main(['--torque', '0.1:0.2', '--impulse-limit', '0.05', '--duration', '1',
-                    '--out', '/tmp/never'])
+        sweep.main(
+            [
+                '--torque',
+                '0.1:0.2',
+                '--impulse-limit',
+                '0.05',
+                '--duration',
+                '1',
+                '--out',
+                '/tmp/never',
+            ]
+        )
     assert exc.value.code == 2
     assert '--torque: expected A or A:B:N' in capsys.readouterr().err
 
@@ -48,28 +58,40 @@ def test_classify_gait():
 def test_brake_trigger_runs_the_same_cycle():
     """brake_trigger's state machine is robbit_control.msi.MsiCycle (checked in its source)."""
     import robbit_control
+
     path = Path(robbit_control.__file__).parent / 'brake_trigger.py'
     if not path.exists():
         pytest.skip('brake_trigger not present')
     tree = ast.parse(path.read_text())
-    imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
-                and node.module == 'robbit_control.msi' for alias in node.names}
+    imported = {
+        alias.name
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom) and node.module == 'robbit_control.msi'
+        for alias in node.names
+    }
     assert 'MsiCycle' in imported
-    assert any(isinstance(n, ast.Call) and getattr(n.func, 'id', '') == 'MsiCycle'
-               for n in ast.walk(tree))
+    assert any(
+        isinstance(n, ast.Call) and getattr(n.func, 'id', '') == 'MsiCycle' for n in ast.walk(tree)
+    )
 
 
 def test_sweep_brake_times_equal_a_single_robot_cycle():
     """The batch sweep and a one-robot loop (what brake_trigger does per encoder sample, here
     with ideal sensing at every physics step) give identical brake times."""
-    rows, events = sweep.simulate_chunk(TORQUE[:2], LIMIT[:2], duration=2.0, window=1.0,
-                                        return_events=True)
+    rows, events = sweep.simulate_chunk(
+        TORQUE[:2], LIMIT[:2], duration=2.0, window=1.0, return_events=True
+    )
     robot = physics.RobotParams()
     for j in range(2):
         sim = physics.Simulator(robot, 1)
-        cycle = msi.MsiCycle(msi.MsiParams(torque=float(TORQUE[j]),
-                                           impulse_limit=float(LIMIT[j]),
-                                           impulse_gain=robot.impulse_gain), 1)
+        cycle = msi.MsiCycle(
+            msi.MsiParams(
+                torque=float(TORQUE[j]),
+                impulse_limit=float(LIMIT[j]),
+                impulse_gain=robot.impulse_gain,
+            ),
+            1,
+        )
         times = []
         for _ in range(round(2.0 / robot.dt)):
             out = cycle.update(sim.t, float(sim.u[0, 3]))
@@ -89,27 +111,48 @@ def _read(path):
 def test_dask_local_cluster_equals_local(tmp_path):
     distributed = pytest.importorskip('distributed')
     kwargs = dict(duration=1.0, window=0.5, chunk_size=2, progress=False)
-    local_rows, _ = sweep.run_sweep(TORQUE, LIMIT, out_dir=tmp_path / 'local', workers=1,
-                                    **kwargs)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host='127.0.0.1', dashboard_address=None) as cluster:
-        dask_rows, computed = sweep.run_sweep(TORQUE, LIMIT, out_dir=tmp_path / 'dask',
-                                              scheduler=cluster.scheduler_address, **kwargs)
+    local_rows, _ = sweep.run_sweep(TORQUE, LIMIT, out_dir=tmp_path / 'local', workers=1, **kwargs)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host='127.0.0.1', dashboard_address=None
+    ) as cluster:
+        dask_rows, computed = sweep.run_sweep(
+            TORQUE, LIMIT, out_dir=tmp_path / 'dask', scheduler=cluster.scheduler_address, **kwargs
+        )
     assert computed == [0, 1]
     assert dask_rows == local_rows
-    assert (tmp_path / 'dask' / 'sweep.csv').read_text() == \
-        (tmp_path / 'local' / 'sweep.csv').read_text()
+    assert (tmp_path / 'dask' / 'sweep.csv').read_text() == (
+        tmp_path / 'local' / 'sweep.csv'
+    ).read_text()
 
 
 def test_interrupted_sweep_resumes(tmp_path):
     """Kill a CLI run after its first chunk, re-run: finished chunks are not recomputed."""
     out = tmp_path / 'run'
-    args = ['--torque', '0.16:0.3:4', '--impulse-limit', '0.055', '--duration', '1.5',
-            '--window', '0.5', '--chunk-size', '1', '--workers', '1', '--no-plot',
-            '--no-progress', '--out', str(out)]
+    args = [
+        '--torque',
+        '0.16:0.3:4',
+        '--impulse-limit',
+        '0.055',
+        '--duration',
+        '1.5',
+        '--window',
+        '0.5',
+        '--chunk-size',
+        '1',
+        '--workers',
+        '1',
+        '--no-plot',
+        '--no-progress',
+        '--out',
+        str(out),
+    ]
     env = dict(os.environ)
-    proc = subprocess.Popen([sys.executable, '-m', 'robbit_analysis.sweep', *args], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'robbit_analysis.sweep', *args],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     first = out / 'chunks' / 'chunk-00000.csv'
     deadline = time.monotonic() + 60
     while not first.exists() and time.monotonic() < deadline and proc.poll() is None:
@@ -120,19 +163,33 @@ def test_interrupted_sweep_resumes(tmp_path):
     done_before = sorted(p.name for p in (out / 'chunks').glob('chunk-*.csv'))
     assert 1 <= len(done_before) < 4, 'the run was not interrupted mid-way'
     stamps = {name: (out / 'chunks' / name).stat().st_mtime_ns for name in done_before}
-    rows, computed = sweep.run_sweep(np.linspace(0.16, 0.3, 4), np.full(4, 0.055),
-                                     duration=1.5, out_dir=out, window=0.5, chunk_size=1,
-                                     workers=1, progress=False,
-                                     robot={'brake_model': 'ideal', 'mass_model': 'total'})
+    rows, computed = sweep.run_sweep(
+        np.linspace(0.16, 0.3, 4),
+        np.full(4, 0.055),
+        duration=1.5,
+        out_dir=out,
+        window=0.5,
+        chunk_size=1,
+        workers=1,
+        progress=False,
+        robot={'brake_model': 'ideal', 'mass_model': 'total'},
+    )
     finished = {int(name[6:11]) for name in done_before}
     assert set(computed) == set(range(4)) - finished
     for name, stamp in stamps.items():
         assert (out / 'chunks' / name).stat().st_mtime_ns == stamp
     assert len(rows) == 4
     # A fresh run of the same sweep gives the same table as the resumed one.
-    fresh, _ = sweep.run_sweep(np.linspace(0.16, 0.3, 4), np.full(4, 0.055), duration=1.5,
-                               out_dir=tmp_path / 'fresh', window=0.5, chunk_size=1,
-                               workers=1, progress=False,
-                               robot={'brake_model': 'ideal', 'mass_model': 'total'})
+    fresh, _ = sweep.run_sweep(
+        np.linspace(0.16, 0.3, 4),
+        np.full(4, 0.055),
+        duration=1.5,
+        out_dir=tmp_path / 'fresh',
+        window=0.5,
+        chunk_size=1,
+        workers=1,
+        progress=False,
+        robot={'brake_model': 'ideal', 'mass_model': 'total'},
+    )
     assert fresh == rows
     assert _read(out / 'sweep.csv') == rows

@@ -68,16 +68,20 @@ def test_cycle_invariants():
     # Impact: angular momentum about the contact point is conserved (eq 5 with eps = 0).
     s, c = math.sin(phi_td), math.cos(phi_td)
     vy_td = vy0 - P.gravity * t_f
-    before = P.body_inertia * w_up + P.mass * (P.eccentricity * s * vy_td
-                                               - (P.radius - P.eccentricity * c) * vx0)
+    before = P.body_inertia * w_up + P.mass * (
+        P.eccentricity * s * vy_td - (P.radius - P.eccentricity * c) * vx0
+    )
     assert contact_inertia(phi_td, P) * res.touchdown_phi_dot_plus[0] == pytest.approx(
-        before, rel=1e-12)
+        before, rel=1e-12
+    )
     # Stance (after the hold-off) conserves H = E + T phi: check across the whole stance,
     # with the torque-off part of it computed separately from a map with no hold-off.
     no_hold = P.replace(hold_time=0.0)
     res0 = return_map(phi0, w0, torque, dz, no_hold)
-    h_td = takeoff_energy(res0.touchdown_phi, res0.touchdown_phi_dot_plus, P) + \
-        torque * res0.touchdown_phi
+    h_td = (
+        takeoff_energy(res0.touchdown_phi, res0.touchdown_phi_dot_plus, P)
+        + torque * res0.touchdown_phi
+    )
     h_to = takeoff_energy(res0.phi, res0.phi_dot, P) + torque * res0.phi
     assert h_to[0] == pytest.approx(h_td[0], rel=1e-9)
     # The stance ends exactly at the impulse limit. With no hold-off the torque is on from
@@ -99,8 +103,9 @@ def test_fixed_point_maps_to_itself(solved):
 
 def test_scipy_root_finds_the_same_control(solved):
     phi0, w0, sol = solved
-    t, d, ok = solve_fixed_point_scipy(phi0[0], w0[0], P,
-                                       (sol.torque[0] * 1.03, sol.impulse_limit[0] * 0.98))
+    t, d, ok = solve_fixed_point_scipy(
+        phi0[0], w0[0], P, (sol.torque[0] * 1.03, sol.impulse_limit[0] * 0.98)
+    )
     assert ok
     assert t == pytest.approx(sol.torque[0], rel=1e-7)
     assert d == pytest.approx(sol.impulse_limit[0], rel=1e-7)
@@ -108,8 +113,10 @@ def test_scipy_root_finds_the_same_control(solved):
 
 def test_eigenvalues_do_not_depend_on_the_step(solved):
     phi0, w0, sol = solved
-    lams = [fixed_point_stability(phi0, w0, sol.torque, sol.impulse_limit, P, steps=(h,))
-            .eigenvalues for h in (1e-4, 1e-5, 1e-6)]
+    lams = [
+        fixed_point_stability(phi0, w0, sol.torque, sol.impulse_limit, P, steps=(h,)).eigenvalues
+        for h in (1e-4, 1e-5, 1e-6)
+    ]
     for other in lams[1:]:
         assert np.max(np.abs(other - lams[0])) < 1e-4
     st = fixed_point_stability(phi0, w0, sol.torque, sol.impulse_limit, P)
@@ -131,29 +138,34 @@ def test_dominant_eigenvalue_matches_iteration(solved):
 
 
 def test_small_grid_statuses():
-    grid = fixed_point_grid(np.array([-1.0, -0.5]), np.array([0.05, 0.3, 0.8]), P,
-                            classify=False)
+    grid = fixed_point_grid(np.array([-1.0, -0.5]), np.array([0.05, 0.3, 0.8]), P, classify=False)
     assert grid.status[0, 0] == 'energy_below_posture'
     assert np.isnan(grid.torque[0, 0])
     assert grid.status[1, 1] == 'stable'
     ok = np.isfinite(grid.torque)
     assert np.nanmax(grid.residual[ok]) < 1e-9
-    assert set(grid.rows()[0]) >= {'takeoff_angle', 'takeoff_energy', 'torque',
-                                   'impulse_limit', 'eig_max_abs', 'status'}
+    assert set(grid.rows()[0]) >= {
+        'takeoff_angle',
+        'takeoff_energy',
+        'torque',
+        'impulse_limit',
+        'eig_max_abs',
+        'status',
+    }
 
 
 def test_cube_against_hand_computation():
     # l = 2 (R - a) = 0.2 m, m = 0.974 + 0.431 = 1.405 kg, I_S = 3e-3 kg m^2, g = 9.81.
     lever = cube.cube_lever(0.2, 0.1)
     assert lever == pytest.approx(0.2)
-    pivot = 1.405 * 0.2**2 + 3e-3                      # 0.0592 kg m^2
+    pivot = 1.405 * 0.2**2 + 3e-3  # 0.0592 kg m^2
     # eq 21 at u = 0.5 m/s, alpha = 45 deg: 9.81 * 0.0592 / (2 * 0.2 * 0.5 * 0.70711)
-    hand = 0.580752 / 0.1414214                        # 4.10652 N m s / m
+    hand = 0.580752 / 0.1414214  # 4.10652 N m s / m
     got = cube.cube_impulse_per_distance(0.5, lever=lever, mass=1.405, inertia=3e-3)
     assert got == pytest.approx(hand, rel=1e-5)
     assert cube.cube_impulse_per_distance(
-        0.5, lever=lever, mass=1.405, inertia=3e-3, restitution=0.87) == pytest.approx(
-        0.13 * hand, rel=1e-5)
+        0.5, lever=lever, mass=1.405, inertia=3e-3, restitution=0.87
+    ) == pytest.approx(0.13 * hand, rel=1e-5)
     assert cube.cube_speed(got, lever=lever, mass=1.405, inertia=3e-3) == pytest.approx(0.5)
     # Take-off energy: lift the CoM from l sin 45 deg to l: 1.405 * 9.81 * 0.2 * 0.29289
     energy = cube.cube_takeoff_energy(lever=lever, mass=1.405)
@@ -181,8 +193,12 @@ def test_map_agrees_with_the_time_stepper():
 
     robot = physics.RobotParams()
     sim = physics.Simulator(robot, 1)
-    cycle = msi.MsiCycle(msi.MsiParams(torque=sol.torque, impulse_limit=sol.impulse_limit,
-                                       impulse_gain=robot.impulse_gain), 1)
+    cycle = msi.MsiCycle(
+        msi.MsiParams(
+            torque=sol.torque, impulse_limit=sol.impulse_limit, impulse_gain=robot.impulse_gain
+        ),
+        1,
+    )
     brakes = []
     for _ in range(round(14.0 / robot.dt)):
         out = cycle.update(sim.t, sim.u[:, 3])
@@ -192,26 +208,45 @@ def test_map_agrees_with_the_time_stepper():
     late = np.array([b for b in brakes if b[0] > 8.0])
     strides = np.diff(late[:, 0])
     sim_speed = (late[-1, 1] - late[0, 1]) / (late[-1, 0] - late[0, 0])
-    assert np.std(strides) / np.mean(strides) < 0.01          # converged, period-1
+    assert np.std(strides) / np.mean(strides) < 0.01  # converged, period-1
     assert np.mean(strides) == pytest.approx(map_period, rel=0.005)
     assert sim_speed == pytest.approx(map_speed, rel=0.04)
 
 
 def test_fixed_points_cli(tmp_path, capsys):
     from robbit_analysis import fixed_points_cli
-    assert fixed_points_cli.main(['--angle', '-0.6:-0.5:2', '--energy', '0.05:0.3:2',
-                                  '--out', str(tmp_path), '--processes', '1',
-                                  '--no-progress']) == 0
+
+    assert (
+        fixed_points_cli.main(
+            [
+                '--angle',
+                '-0.6:-0.5:2',
+                '--energy',
+                '0.05:0.3:2',
+                '--out',
+                str(tmp_path),
+                '--processes',
+                '1',
+                '--no-progress',
+            ]
+        )
+        == 0
+    )
     grid = fixed_points_cli.read_csv(tmp_path / 'fixed_points.csv')
     assert grid.status.shape == (2, 2)
     assert grid.status[1, 1] == 'stable'
     header = (tmp_path / 'fixed_points.csv').read_text().splitlines()[0].split(',')
-    assert header[:6] == ['takeoff_angle', 'takeoff_energy', 'torque', 'impulse_limit',
-                          'eig_max_abs', 'status']
+    assert header[:6] == [
+        'takeoff_angle',
+        'takeoff_energy',
+        'torque',
+        'impulse_limit',
+        'eig_max_abs',
+        'status',
+    ]
     for name in ('fp_torque.png', 'fp_impulse.png', 'fp_stability.png'):
         assert (tmp_path / name).stat().st_size > 1000
     with pytest.raises(SystemExit) as exc:
-        fixed_points_cli.main(['--angle', '-0.6:-0.5', '--energy', '0.3', '--out',
-                               str(tmp_path)])
+        fixed_points_cli.main(['--angle', '-0.6:-0.5', '--energy', '0.3', '--out', str(tmp_path)])
     assert exc.value.code == 2
     assert '--angle: expected A or A:B:N' in capsys.readouterr().err

@@ -14,8 +14,9 @@ from robbit_control.epos2 import objects as od
 def test_request_frames_match_the_research_vectors(vector):
     payload = framing.read_request(vector.index, vector.subindex, vectors.NODE_ID)
     if vector.value is not None:
-        payload = framing.write_request(vector.index, vector.subindex, vectors.NODE_ID,
-                                        vector.value)
+        payload = framing.write_request(
+            vector.index, vector.subindex, vectors.NODE_ID, vector.value
+        )
     assert framing.encode_v1(vector.opcode, payload) == vector.wire
 
 
@@ -69,9 +70,9 @@ def test_v2_frame_matches_the_research_vector_and_round_trips_with_stuffing():
     payload = framing.read_request(0x6041, 0, vectors.NODE_ID)
     assert framing.encode_v2(framing.OP_READ_OBJECT, payload) == vectors.V2_READ_STATUSWORD
     decoder = framing.V2Decoder()
-    value = bytes.fromhex('90 90 02 90')          # DLEs in the data and in the CRC path
+    value = bytes.fromhex('90 90 02 90')  # DLEs in the data and in the CRC path
     wire = framing.encode_v2(0x11, framing.write_request(0x2030, 0, 1, value))
-    assert wire.count(0x90) > 4                   # stuffed
+    assert wire.count(0x90) > 4  # stuffed
     frames = decoder.feed(b'\x55' + wire[:5]) + decoder.feed(wire[5:])  # noise, split reads
     assert len(frames) == 1 and frames[0].opcode == 0x11
     assert framing.parse_object_request(frames[0].data)[3] == value
@@ -83,7 +84,7 @@ def test_v2_frame_matches_the_research_vector_and_round_trips_with_stuffing():
 @pytest.mark.parametrize(('state', 'word'), od.STATUSWORDS.items())
 def test_statusword_decoding_of_the_emulator_words(state, word):
     assert od.device_state(word) == state
-    assert od.device_state(word | 0x0480) == state      # warning, target reached bits
+    assert od.device_state(word | 0x0480) == state  # warning, target reached bits
 
 
 def test_abort_text_names_the_code():

@@ -26,7 +26,7 @@ class Host:
 
     def transaction(self, frame):
         assert self.send(frame[:1]) == ACK
-        assert self.send(frame[1:]) == ACK + b'\x00'    # end ack, then the answer opcode
+        assert self.send(frame[1:]) == ACK + b'\x00'  # end ack, then the answer opcode
         body = self.send(ACK)
         assert self.send(ACK) == b''
         return framing.decode_v1(0, body)
@@ -47,18 +47,20 @@ def host():
     return Host(Epos2Core(drive, processing_delay=0.0, frame_timeout=0.05, ack_timeout=0.05))
 
 
-@pytest.mark.parametrize('vector', [v for v in vectors.REQUESTS if v.opcode == 0x10],
-                         ids=lambda v: v.purpose)
+@pytest.mark.parametrize(
+    'vector', [v for v in vectors.REQUESTS if v.opcode == 0x10], ids=lambda v: v.purpose
+)
 def test_read_vectors_answer_byte_exact(host, vector):
     answer = host.transaction(vector.wire)
     expected = {0x6041: 0x0140, 0x606C: 0x0437, 0x2028: 0x0437}[vector.index]
     assert answer == framing.read_answer(0, od.encode(od.BY_KEY[(vector.index, 0)], expected))
-    if vector.index == 0x606C:   # value 0x0437: exactly the research's answer frame
+    if vector.index == 0x606C:  # value 0x0437: exactly the research's answer frame
         assert framing.encode_v1(0, answer) == vectors.ANSWERS[0].wire
 
 
-@pytest.mark.parametrize('vector', [v for v in vectors.REQUESTS if v.opcode == 0x11],
-                         ids=lambda v: v.purpose)
+@pytest.mark.parametrize(
+    'vector', [v for v in vectors.REQUESTS if v.opcode == 0x11], ids=lambda v: v.purpose
+)
 def test_write_vectors_answer_no_error(host, vector):
     assert framing.encode_v1(0, host.transaction(vector.wire)) == vectors.ANSWERS[3].wire
 
@@ -69,8 +71,10 @@ def test_unknown_object_answers_the_research_error_frame(host):
 
 
 def test_abort_codes(host):
-    assert host.read(od.ObjectDef('x', 0x6410, 0x09, 'u16', 'rw'))[0] == \
-        od.ERR_SUBINDEX_DOES_NOT_EXIST
+    assert (
+        host.read(od.ObjectDef('x', 0x6410, 0x09, 'u16', 'rw'))[0]
+        == od.ERR_SUBINDEX_DOES_NOT_EXIST
+    )
     assert host.write(od.ObjectDef('sw', 0x6041, 0, 'u16', 'rw'), 1) == od.ERR_READ_ONLY
     assert host.write(od.MODES_OF_OPERATION, 42) == od.ERR_VALUE_RANGE
     too_wide = framing.write_request(0x2030, 0, 1, bytes.fromhex('00 00 01 00'))
@@ -87,14 +91,17 @@ def test_cia402_bring_up_and_current_mode(host):
     assert host.write(od.MODES_OF_OPERATION, -3) == 0
     assert host.read(od.MODES_OF_OPERATION_DISPLAY) == (0, -3)
     assert host.write(od.CURRENT_SETTING_VALUE, 700) == 0
-    assert applied[-1] == 0                         # not enabled: no current
-    for cw, state in ((0x0006, od.READY_TO_SWITCH_ON), (0x0007, od.SWITCHED_ON),
-                      (0x000F, od.OPERATION_ENABLED)):
+    assert applied[-1] == 0  # not enabled: no current
+    for cw, state in (
+        (0x0006, od.READY_TO_SWITCH_ON),
+        (0x0007, od.SWITCHED_ON),
+        (0x000F, od.OPERATION_ENABLED),
+    ):
         assert host.write(od.CONTROLWORD, cw) == 0
         assert od.device_state(host.read(od.STATUSWORD)[1]) == state
     assert applied[-1] == 700
     assert host.write(od.CURRENT_SETTING_VALUE, -20000) == 0
-    assert applied[-1] == -10000                    # clamped to 0x6410/02
+    assert applied[-1] == -10000  # clamped to 0x6410/02
     host.core.drive.trip_fault('over-current')
     assert host.read(od.STATUSWORD)[1] == 0x0108 and applied[-1] == 0
     assert host.write(od.CONTROLWORD, 0x0080) == 0  # rising edge of bit 7
@@ -126,15 +133,15 @@ def test_host_f_and_unacknowledged_answers_reset_the_core(host):
     host.send(NACK)
     assert host.core.stats.host_nacks == 1 and host.core.state == IDLE
     host.send(wire[:1])
-    host.send(wire[1:], dt=0.2)                     # host never says 'O' to the 0x00
+    host.send(wire[1:], dt=0.2)  # host never says 'O' to the 0x00
     assert host.core.transmit(host.now) == b'' and host.core.state == IDLE
 
 
 def test_new_opcode_while_waiting_for_an_ack_resynchronises(host):
     wire = vectors.REQUESTS[0].wire
     host.send(wire[:1])
-    host.send(wire[1:])                             # core now waits for the host's 'O'
-    host.transaction(wire)                          # host gave up and starts again
+    host.send(wire[1:])  # core now waits for the host's 'O'
+    host.transaction(wire)  # host gave up and starts again
     assert host.core.stats.resyncs == 1
 
 
@@ -151,8 +158,8 @@ def test_injected_faults_at_byte_level(host):
         framing.decode_v1(0, host.send(ACK))
     host.send(NACK)
     host.core.drop_bytes(1, 'tx')
-    assert host.send(wire[:1]) == b''               # the ready ack is lost
-    host.core.drop_bytes(1, 'rx', skip=3)           # the 4th host byte is lost
+    assert host.send(wire[:1]) == b''  # the ready ack is lost
+    host.core.drop_bytes(1, 'rx', skip=3)  # the 4th host byte is lost
     host.now += 1.0
     host.core.transmit(host.now)
     assert host.send(wire[:1]) == ACK and host.send(wire[1:]) == b''
@@ -160,7 +167,7 @@ def test_injected_faults_at_byte_level(host):
     host.now += 1.0
     host.core.transmit(host.now)
     host.send(wire[:1])
-    assert host.send(wire[1:], dt=0.005) == ACK       # answer opcode not yet due
+    assert host.send(wire[1:], dt=0.005) == ACK  # answer opcode not yet due
     assert host.core.transmit(host.now + 0.02) == b'\x00'
 
 

@@ -51,8 +51,13 @@ def plant():
 
 @pytest.fixture
 def emulator(plant, tmp_path):
-    emu = Epos2Emulator(plant.on_current_setpoint, plant.feedback,
-                        link=str(tmp_path / 'epos2'), frame_timeout=0.02, ack_timeout=0.02)
+    emu = Epos2Emulator(
+        plant.on_current_setpoint,
+        plant.feedback,
+        link=str(tmp_path / 'epos2'),
+        frame_timeout=0.02,
+        ack_timeout=0.02,
+    )
     emu.start()
     yield emu
     emu.stop()
@@ -87,7 +92,7 @@ def test_setpoints_and_feedback_round_trip(device, emulator, plant):
         applied = min(setpoint, device.max_current_ma)
         assert plant.commands[-1] == applied == emulator.effective_current_ma
         assert feedback == (plant.position, plant.velocity, applied, 0x0137)
-    plant.position = -(2**31) - 5                     # 0x6064 is INT32: it wraps
+    plant.position = -(2**31) - 5  # 0x6064 is INT32: it wraps
     assert device.cycle(0).position_counts == 2**31 - 5
     assert device.cycle_rate > 0
 
@@ -100,31 +105,40 @@ def test_shutdown_writes_zero_current_and_disables(device, emulator, plant):
     assert od.device_state(emulator.statusword) == od.READY_TO_SWITCH_ON
 
 
-@pytest.mark.parametrize(('inject', 'counter'), [
-    (lambda emu: emu.crc_error(), 'crc_errors'),
-    (lambda emu: emu.f_reply(stage='end'), 'nacks'),
-    (lambda emu: emu.f_reply(stage='ready'), 'nacks'),
-    (lambda emu: emu.drop_bytes(1, 'tx'), 'timeouts'),
-    (lambda emu: emu.drop_bytes(2, 'rx', skip=3), 'timeouts'),
-    (lambda emu: emu.delay(3 * TIMEOUT), 'timeouts'),
-], ids=['crc_error', 'f_end', 'f_ready', 'drop_tx', 'drop_rx', 'delay'])
+@pytest.mark.parametrize(
+    ('inject', 'counter'),
+    [
+        (lambda emu: emu.crc_error(), 'crc_errors'),
+        (lambda emu: emu.f_reply(stage='end'), 'nacks'),
+        (lambda emu: emu.f_reply(stage='ready'), 'nacks'),
+        (lambda emu: emu.drop_bytes(1, 'tx'), 'timeouts'),
+        (lambda emu: emu.drop_bytes(2, 'rx', skip=3), 'timeouts'),
+        (lambda emu: emu.delay(3 * TIMEOUT), 'timeouts'),
+    ],
+    ids=['crc_error', 'f_end', 'f_ready', 'drop_tx', 'drop_rx', 'delay'],
+)
 def test_single_faults_are_detected_and_retried(device, emulator, plant, inject, counter):
     device.bring_up()
     device.cycle(100)
     inject(emulator)
-    feedback = device.cycle(200)                      # the cycle still succeeds
+    feedback = device.cycle(200)  # the cycle still succeeds
     assert getattr(device.client.stats, counter) == 1
     assert device.client.stats.retries == 1
     assert feedback.current_ma == 200 and device.enabled and device.fault == ''
 
 
-@pytest.mark.parametrize(('inject', 'error', 'words'), [
-    (lambda emu: emu.crc_error(3), Epos2CrcError, 'CRC'),
-    (lambda emu: emu.f_reply(3, stage='end'), Epos2NackError, 'CRC error at the EPOS2'),
-    (lambda emu: emu.delay(3 * TIMEOUT, 3), Epos2TimeoutError, 'within 50 ms'),
-], ids=['crc_error', 'f_reply', 'delay'])
+@pytest.mark.parametrize(
+    ('inject', 'error', 'words'),
+    [
+        (lambda emu: emu.crc_error(3), Epos2CrcError, 'CRC'),
+        (lambda emu: emu.f_reply(3, stage='end'), Epos2NackError, 'CRC error at the EPOS2'),
+        (lambda emu: emu.delay(3 * TIMEOUT, 3), Epos2TimeoutError, 'within 50 ms'),
+    ],
+    ids=['crc_error', 'f_reply', 'delay'],
+)
 def test_persistent_faults_end_in_zero_current_with_a_clear_error(
-        device, emulator, plant, inject, error, words):
+    device, emulator, plant, inject, error, words
+):
     device.bring_up()
     device.cycle(900)
     inject(emulator)
@@ -135,7 +149,7 @@ def test_persistent_faults_end_in_zero_current_with_a_clear_error(
     # the three faults used up the cycle's tries; the zero-current write then gets through
     assert 'zero current written' in device.fault and plant.commands[-1] == 0
     with pytest.raises(Epos2StateError):
-        device.cycle(900)                             # stays off until recovered
+        device.cycle(900)  # stays off until recovered
 
 
 def test_zero_current_is_written_when_the_drive_faults(device, emulator, plant):
@@ -152,12 +166,12 @@ def test_zero_current_is_written_when_the_drive_faults(device, emulator, plant):
 def test_silent_disconnect_times_out_then_recovers(device, emulator, plant):
     device.bring_up()
     device.cycle(700)
-    emulator.disconnect()                             # cable pulled: silence
+    emulator.disconnect()  # cable pulled: silence
     with pytest.raises(Epos2TimeoutError):
         device.cycle(700)
     assert 'zero current NOT confirmed' in device.fault
     emulator.reconnect()
-    device.recover()                                  # bring-up writes 0 mA first
+    device.recover()  # bring-up writes 0 mA first
     assert 0 in plant.commands[-3:]
     assert device.cycle(400).current_ma == 400
 
@@ -165,22 +179,20 @@ def test_silent_disconnect_times_out_then_recovers(device, emulator, plant):
 def test_hangup_is_a_link_error_and_reopen_recovers(device, emulator, plant):
     device.bring_up()
     device.cycle(700)
-    emulator.disconnect(hangup=True)                  # USB adapter unplugged
+    emulator.disconnect(hangup=True)  # USB adapter unplugged
     with pytest.raises(Epos2LinkError, match='lost'):
         device.cycle(700)
     assert not device.client.is_open and 'NOT confirmed' in device.fault
     with pytest.raises(Epos2LinkError):
-        device.recover()                              # still unplugged
-    emulator.reconnect()                              # a new pty behind the same link path
+        device.recover()  # still unplugged
+    emulator.reconnect()  # a new pty behind the same link path
     device.recover()
     assert device.enabled and device.cycle(-250).current_ma == -250
 
 
 def test_usb_v2_framing_over_the_pty(plant):
-    with Epos2Emulator(plant.on_current_setpoint, plant.feedback,
-                       framing_name='usb_v2') as emu:
-        client = Epos2Client(emu.port, framing_name='usb_v2', timeout=TIMEOUT,
-                             resync_delay=0.01)
+    with Epos2Emulator(plant.on_current_setpoint, plant.feedback, framing_name='usb_v2') as emu:
+        client = Epos2Client(emu.port, framing_name='usb_v2', timeout=TIMEOUT, resync_delay=0.01)
         with Epos2Device(client) as dev:
             assert dev.cycle(321) == (plant.position, plant.velocity, 321, 0x0137)
             emu.crc_error()

@@ -22,8 +22,9 @@ def cube_lever(radius, eccentricity):
     return 2.0 * (radius - eccentricity)
 
 
-def cube_impulse_per_distance(speed, *, lever, mass, inertia, gravity=9.81,
-                              restitution=0.0, angle=CUBE_TAKEOFF_ANGLE):
+def cube_impulse_per_distance(
+    speed, *, lever, mass, inertia, gravity=9.81, restitution=0.0, angle=CUBE_TAKEOFF_ANGLE
+):
     """Eq 21: impulse per travelled distance dzeta/x [N*m*s/m] of a hopping cube.
 
     speed: horizontal take-off speed u_x+ [m/s] (array or scalar); lever: l [m];
@@ -33,18 +34,28 @@ def cube_impulse_per_distance(speed, *, lever, mass, inertia, gravity=9.81,
     speed = np.asarray(speed, dtype=float)
     pivot_inertia = mass * lever**2 + inertia
     with np.errstate(divide='ignore'):
-        return gravity * pivot_inertia * (1.0 - restitution) / (
-            2.0 * lever * speed * math.sin(angle))
+        return (
+            gravity * pivot_inertia * (1.0 - restitution) / (2.0 * lever * speed * math.sin(angle))
+        )
 
 
-def cube_speed(impulse_per_distance, *, lever, mass, inertia, gravity=9.81,
-               restitution=0.0, angle=CUBE_TAKEOFF_ANGLE):
+def cube_speed(
+    impulse_per_distance,
+    *,
+    lever,
+    mass,
+    inertia,
+    gravity=9.81,
+    restitution=0.0,
+    angle=CUBE_TAKEOFF_ANGLE,
+):
     """Eq 21 solved for the speed [m/s] at a given impulse per distance [N*m*s/m]."""
     ipd = np.asarray(impulse_per_distance, dtype=float)
     pivot_inertia = mass * lever**2 + inertia
     with np.errstate(divide='ignore'):
-        return gravity * pivot_inertia * (1.0 - restitution) / (
-            2.0 * lever * ipd * math.sin(angle))
+        return (
+            gravity * pivot_inertia * (1.0 - restitution) / (2.0 * lever * ipd * math.sin(angle))
+        )
 
 
 def cube_takeoff_energy(*, lever, mass, gravity=9.81, angle=CUBE_TAKEOFF_ANGLE):
@@ -71,5 +82,10 @@ def cube_line_for(params, speed, restitution=0.0):
     Reads radius, eccentricity, mass, body_inertia and gravity from `params`.
     """
     return cube_impulse_per_distance(
-        speed, lever=cube_lever(params.radius, params.eccentricity), mass=params.mass,
-        inertia=params.body_inertia, gravity=params.gravity, restitution=restitution)
+        speed,
+        lever=cube_lever(params.radius, params.eccentricity),
+        mass=params.mass,
+        inertia=params.body_inertia,
+        gravity=params.gravity,
+        restitution=restitution,
+    )

@@ -52,9 +52,11 @@ def takeoff_state(angle, energy, params):
     angle = np.asarray(angle, dtype=float)
     kinetic = np.asarray(energy, dtype=float) - posture_energy(angle, params)
     with np.errstate(invalid='ignore'):
-        return np.where(kinetic >= 0.0,
-                        -np.sqrt(2.0 * np.maximum(kinetic, 0.0) / contact_inertia(angle, params)),
-                        np.nan)
+        return np.where(
+            kinetic >= 0.0,
+            -np.sqrt(2.0 * np.maximum(kinetic, 0.0) / contact_inertia(angle, params)),
+            np.nan,
+        )
 
 
 def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4):
@@ -67,15 +69,17 @@ def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4):
     covers that. Returns the torque (NaN where no positive torque closes the balance).
     """
     p = params
-    phi0, phi_dot0, impulse_limit = (np.asarray(v, dtype=float).ravel() for v in (
-        phi0, phi_dot0, impulse_limit))
+    phi0, phi_dot0, impulse_limit = (
+        np.asarray(v, dtype=float).ravel() for v in (phi0, phi_dot0, impulse_limit)
+    )
     e0 = takeoff_energy(phi0, phi_dot0, p)
     torque = np.full(phi0.shape, 0.2)
     result = np.full(phi0.shape, np.nan)
     todo = np.arange(phi0.size)
     for _ in range(iterations):
-        c = _takeoff_flight_impact(phi0[todo], phi_dot0[todo], torque[todo],
-                                   impulse_limit[todo], p)
+        c = _takeoff_flight_impact(
+            phi0[todo], phi_dot0[todo], torque[todo], impulse_limit[todo], p
+        )
         e_h = takeoff_energy(c.phi_hold, c.w_hold, p)
         with np.errstate(divide='ignore', invalid='ignore'):
             new = (e0[todo] - e_h) / (c.phi_hold - phi0[todo])
@@ -84,8 +88,11 @@ def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4):
         if p.torque_gating != 'hold':
             break
         # Only cycles whose flight outlasts the hold-off depend on T before the stance.
-        again = (c.t_f > p.hold_time) & np.isfinite(new) & (
-            np.abs(new - torque[todo]) > 1e-13 * np.abs(new))
+        again = (
+            (c.t_f > p.hold_time)
+            & np.isfinite(new)
+            & (np.abs(new - torque[todo]) > 1e-13 * np.abs(new))
+        )
         torque[todo] = np.where(np.isfinite(new), new, 0.2)
         todo = todo[again]
         if todo.size == 0:
@@ -117,8 +124,9 @@ def impulse_scan(phi0, phi_dot0, params, n_scan=24, bounds=IMPULSE_SCAN):
     w0 = np.asarray(phi_dot0, dtype=float).ravel()
     n = phi0.size
     grid = np.geomspace(bounds[0], bounds[1], n_scan)
-    res, _, _ = section_residual(np.repeat(phi0, n_scan), np.repeat(w0, n_scan),
-                                 np.tile(grid, n), params)
+    res, _, _ = section_residual(
+        np.repeat(phi0, n_scan), np.repeat(w0, n_scan), np.tile(grid, n), params
+    )
     res = res.reshape(n, n_scan)
     change = (res[:, :-1] > 0.0) & (res[:, 1:] <= 0.0)
     found = change.any(axis=1)
@@ -136,7 +144,7 @@ def refine_impulse(phi0, phi_dot0, lo, hi, params, iterations=60, tol=1e-14):
             x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
         x = np.where(np.isfinite(x) & (x > lo) & (x < hi), x, 0.5 * (lo + hi))
         f, _, _ = section_residual(phi0, phi_dot0, x, params)
-        f = np.where(np.isfinite(f), f, -1.0)   # treat a failed cycle as past the root
+        f = np.where(np.isfinite(f), f, -1.0)  # treat a failed cycle as past the root
         pos = f > 0.0
         lo, f_lo = np.where(pos, x, lo), np.where(pos, f, f_lo)
         hi, f_hi = np.where(pos, hi, x), np.where(pos, f_hi, f)
@@ -195,8 +203,9 @@ def solve_fixed_points(phi0, phi_dot0, params, tol=RESIDUAL_TOL):
     return sol
 
 
-def polish_fixed_points(phi0, phi_dot0, torque, impulse_limit, params, tol=RESIDUAL_TOL,
-                        max_iter=12):
+def polish_fixed_points(
+    phi0, phi_dot0, torque, impulse_limit, params, tol=RESIDUAL_TOL, max_iter=12
+):
     """Damped Newton on Gamma(z0; beta) - z0 for beta = (T, dzeta), finite-difference Jacobian.
 
     Cells with a NaN guess are left unconverged.
@@ -205,8 +214,13 @@ def polish_fixed_points(phi0, phi_dot0, torque, impulse_limit, params, tol=RESID
     phi0 = np.asarray(phi0, dtype=float).ravel()
     w0 = np.asarray(phi_dot0, dtype=float).ravel()
     n = phi0.size
-    x = np.stack([np.asarray(torque, dtype=float).ravel() * np.ones(n),
-                  np.asarray(impulse_limit, dtype=float).ravel() * np.ones(n)], axis=1)
+    x = np.stack(
+        [
+            np.asarray(torque, dtype=float).ravel() * np.ones(n),
+            np.asarray(impulse_limit, dtype=float).ravel() * np.ones(n),
+        ],
+        axis=1,
+    )
     lower = np.array([TORQUE_BOUNDS[0], IMPULSE_BOUNDS[0]])
     upper = np.array([TORQUE_BOUNDS[1], IMPULSE_BOUNDS[1]])
     valid = np.isfinite(phi0) & np.isfinite(w0) & np.all(np.isfinite(x), axis=1)
@@ -262,21 +276,29 @@ def polish_fixed_points(phi0, phi_dot0, torque, impulse_limit, params, tol=RESID
         damping[idx[~better]] *= 0.25
         active = valid & (norm > tol) & (damping > 1e-4)
     converged = valid & (norm <= tol)
-    return FixedPointSolution(torque=x[:, 0], impulse_limit=x[:, 1], residual=norm,
-                              converged=converged, flags=flags, iterations=iterations,
-                              bracketed=np.isfinite(x[:, 0]))
+    return FixedPointSolution(
+        torque=x[:, 0],
+        impulse_limit=x[:, 1],
+        residual=norm,
+        converged=converged,
+        flags=flags,
+        iterations=iterations,
+        bracketed=np.isfinite(x[:, 0]),
+    )
 
 
 def solve_fixed_point_scipy(phi0, phi_dot0, params, guess):
     """One fixed point with scipy.optimize.root (hybr) on the same map; (T, dzeta, ok)."""
+
     def residual(x):
         res = return_map(phi0, phi_dot0, x[0], x[1], params)
         if res.flags[0] & FATAL:
             return np.array([1e3, 1e3])
         return np.array([res.phi[0] - phi0, res.phi_dot[0] - phi_dot0])
 
-    sol = scipy.optimize.root(residual, np.asarray(guess, dtype=float), method='hybr',
-                              options={'xtol': 1e-13})
+    sol = scipy.optimize.root(
+        residual, np.asarray(guess, dtype=float), method='hybr', options={'xtol': 1e-13}
+    )
     ok = bool(sol.success) and float(np.max(np.abs(residual(sol.x)))) < 1e-9
     return float(sol.x[0]), float(sol.x[1]), ok
 
@@ -312,9 +334,22 @@ class FixedPointGrid:
     period: np.ndarray
     flight_fraction: np.ndarray
 
-    COLUMNS = ('takeoff_angle', 'takeoff_energy', 'torque', 'impulse_limit', 'eig_max_abs',
-               'status', 'orbit', 'phi_dot', 'residual', 'eig_step_change', 'speed',
-               'impulse_per_distance', 'period', 'flight_fraction')
+    COLUMNS = (
+        'takeoff_angle',
+        'takeoff_energy',
+        'torque',
+        'impulse_limit',
+        'eig_max_abs',
+        'status',
+        'orbit',
+        'phi_dot',
+        'residual',
+        'eig_step_change',
+        'speed',
+        'impulse_per_distance',
+        'period',
+        'flight_fraction',
+    )
 
     def rows(self):
         """One dict per cell, angle-major: the fixed_points.csv rows (DESIGN.md section 6
@@ -337,11 +372,19 @@ def solve_cells(phi0, phi_dot0, params, classify=True):
     w0 = np.asarray(phi_dot0, dtype=float).ravel()
     n = phi0.size
     sol = solve_fixed_points(phi0, w0, p)
-    out = dict(torque=np.where(sol.converged, sol.torque, np.nan),
-               impulse_limit=np.where(sol.converged, sol.impulse_limit, np.nan),
-               residual=np.where(sol.converged, sol.residual, np.nan))
-    for name in ('eig_max_abs', 'eig_step_change', 'speed', 'impulse_per_distance', 'period',
-                 'flight_fraction'):
+    out = dict(
+        torque=np.where(sol.converged, sol.torque, np.nan),
+        impulse_limit=np.where(sol.converged, sol.impulse_limit, np.nan),
+        residual=np.where(sol.converged, sol.residual, np.nan),
+    )
+    for name in (
+        'eig_max_abs',
+        'eig_step_change',
+        'speed',
+        'impulse_per_distance',
+        'period',
+        'flight_fraction',
+    ):
         out[name] = np.full(n, np.nan)
     status = np.full(n, 'not_converged', dtype=object)
     status[~sol.bracketed] = 'no_fixed_point'
@@ -368,9 +411,13 @@ def solve_cells(phi0, phi_dot0, params, classify=True):
         orbit[idx[status[idx] == STATUS_STABLE]] = 'period-1'
         unstable = idx[status[idx] == STATUS_UNSTABLE]
         if classify and unstable.size:
-            orbit[unstable] = classify_unstable(phi0[unstable], w0[unstable],
-                                                out['torque'][unstable],
-                                                out['impulse_limit'][unstable], p)
+            orbit[unstable] = classify_unstable(
+                phi0[unstable],
+                w0[unstable],
+                out['torque'][unstable],
+                out['impulse_limit'][unstable],
+                p,
+            )
     out['status'] = status
     out['orbit'] = orbit
     out['phi_dot'] = w0
@@ -382,8 +429,9 @@ def _solve_task(args):
     return solve_cells(phi0, w0, MapParams(**params_dict), classify=classify)
 
 
-def fixed_point_grid(angles, energies, params=None, processes=1, chunk_size=256,
-                     progress=False, classify=True):
+def fixed_point_grid(
+    angles, energies, params=None, processes=1, chunk_size=256, progress=False, classify=True
+):
     """Fixed points, stability and status on the grid angles x energies (1-D arrays).
 
     Cells are solved in chunks of `chunk_size`, over a multiprocessing pool when
@@ -397,10 +445,13 @@ def fixed_point_grid(angles, energies, params=None, processes=1, chunk_size=256,
     phi0 = angle_grid.ravel()
     w0 = takeoff_state(phi0, energy_grid.ravel(), p)
     # Interleave cells across chunks so every chunk has a similar mix of stance lengths.
-    order = np.argsort(np.arange(phi0.size) % max(1, int(np.ceil(phi0.size / chunk_size))),
-                       kind='stable')
-    tasks = [(phi0[order[i:i + chunk_size]], w0[order[i:i + chunk_size]], p.as_dict(),
-              classify) for i in range(0, phi0.size, chunk_size)]
+    order = np.argsort(
+        np.arange(phi0.size) % max(1, int(np.ceil(phi0.size / chunk_size))), kind='stable'
+    )
+    tasks = [
+        (phi0[order[i : i + chunk_size]], w0[order[i : i + chunk_size]], p.as_dict(), classify)
+        for i in range(0, phi0.size, chunk_size)
+    ]
     results = _map_tasks(_solve_task, tasks, processes, progress, 'fixed points')
     flat = {}
     for key in results[0]:
@@ -415,10 +466,12 @@ def _map_tasks(func, tasks, processes, progress, label):
     bar = None
     if progress:
         from tqdm import tqdm
+
         bar = tqdm(total=len(tasks), desc=label, unit='chunk')
     results = []
     if processes > 1 and len(tasks) > 1:
         import multiprocessing
+
         ctx = multiprocessing.get_context('spawn')
         with ctx.Pool(processes) as pool:
             for out in pool.imap(func, tasks):

@@ -33,14 +33,14 @@ import math
 import numpy as np
 
 # Failure flags of one cycle (bit mask; 0 = a valid cycle).
-NO_TAKEOFF = 1            # eq 6 fails: the impulse pushes the contact point into the ground
-BRAKE_IN_FLIGHT = 2       # the impulse limit is reached before touchdown (torque on in flight)
-IMPACT_PULLS = 4          # touchdown normal impulse <= 0
-IMPACT_SLIPS = 8          # touchdown needs a friction impulse above mu * P_N
-STANCE_PULLS = 16         # normal force < 0 during stance: the sim would lift off
-STANCE_SLIPS = 32         # friction force above mu * lambda_N during stance
-NO_BRAKE = 64             # impulse limit not reached within max_stance_time
-INVALID_INPUT = 128       # non-finite state or non-positive control
+NO_TAKEOFF = 1  # eq 6 fails: the impulse pushes the contact point into the ground
+BRAKE_IN_FLIGHT = 2  # the impulse limit is reached before touchdown (torque on in flight)
+IMPACT_PULLS = 4  # touchdown normal impulse <= 0
+IMPACT_SLIPS = 8  # touchdown needs a friction impulse above mu * P_N
+STANCE_PULLS = 16  # normal force < 0 during stance: the sim would lift off
+STANCE_SLIPS = 32  # friction force above mu * lambda_N during stance
+NO_BRAKE = 64  # impulse limit not reached within max_stance_time
+INVALID_INPUT = 128  # non-finite state or non-positive control
 
 FLAG_NAMES = {
     NO_TAKEOFF: 'no_takeoff',
@@ -107,8 +107,9 @@ class MapParams:
     @property
     def impulse_gain(self):
         """I_S I_R / (I_S + I_R) [kg*m^2]: transferred impulse per rad/s of omega_rel (eq 9)."""
-        return self.body_inertia * self.flywheel_inertia / (
-            self.body_inertia + self.flywheel_inertia)
+        return (
+            self.body_inertia * self.flywheel_inertia / (self.body_inertia + self.flywheel_inertia)
+        )
 
     @classmethod
     def from_robot(cls, robot, **overrides):
@@ -121,10 +122,14 @@ class MapParams:
         if reference != 'flywheel':
             raise ValueError(f'return map takes flywheel-side torque, got {reference!r}')
         values = dict(
-            radius=float(robot.radius), eccentricity=float(robot.eccentricity),
-            mass=float(robot.mass), body_inertia=float(robot.body_inertia),
-            flywheel_inertia=float(robot.flywheel_inertia), gravity=float(robot.gravity),
-            friction=float(robot.friction))
+            radius=float(robot.radius),
+            eccentricity=float(robot.eccentricity),
+            mass=float(robot.mass),
+            body_inertia=float(robot.body_inertia),
+            flywheel_inertia=float(robot.flywheel_inertia),
+            gravity=float(robot.gravity),
+            friction=float(robot.friction),
+        )
         values.update(overrides)
         return cls(**values)
 
@@ -146,8 +151,11 @@ class MapParams:
 
 def contact_inertia(phi, p):
     """J_C(phi) = m R^2 + m a^2 + I_S - 2 m R a cos(phi): body inertia about the contact point."""
-    return (p.mass * (p.radius**2 + p.eccentricity**2) + p.body_inertia
-            - 2.0 * p.mass * p.radius * p.eccentricity * np.cos(phi))
+    return (
+        p.mass * (p.radius**2 + p.eccentricity**2)
+        + p.body_inertia
+        - 2.0 * p.mass * p.radius * p.eccentricity * np.cos(phi)
+    )
 
 
 def posture_energy(phi, p):
@@ -269,8 +277,10 @@ def _rk4(phi, w, torque, h, p, k1w=None):
     k3w = stance_acceleration(phi + 0.5 * h * k2p, k3p, torque, p)
     k4p = w + h * k3w
     k4w = stance_acceleration(phi + h * k3p, k4p, torque, p)
-    return (phi + h / 6.0 * (w + 2.0 * k2p + 2.0 * k3p + k4p),
-            w + h / 6.0 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w))
+    return (
+        phi + h / 6.0 * (w + 2.0 * k2p + 2.0 * k3p + k4p),
+        w + h / 6.0 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w),
+    )
 
 
 class _ContactMonitor:
@@ -307,8 +317,14 @@ def _takeoff_flight_impact(phi0, w0, torque, dzeta, p):
     a, r, m = p.eccentricity, p.radius, p.mass
     i_s, i_r, k = p.body_inertia, p.flywheel_inertia, p.impulse_gain
     flags = np.zeros(n, dtype=np.int64)
-    bad = ~(np.isfinite(phi0) & np.isfinite(w0) & np.isfinite(torque) & np.isfinite(dzeta)
-            & (torque > 0.0) & (dzeta > 0.0))
+    bad = ~(
+        np.isfinite(phi0)
+        & np.isfinite(w0)
+        & np.isfinite(torque)
+        & np.isfinite(dzeta)
+        & (torque > 0.0)
+        & (dzeta > 0.0)
+    )
     flags[bad] |= INVALID_INPUT
     phi0 = np.where(bad, -0.5, phi0)
     w0 = np.where(bad, -1.0, w0)
@@ -321,7 +337,7 @@ def _takeoff_flight_impact(phi0, w0, torque, dzeta, p):
     vx0, vy0 = rolling_velocity(phi0, w0, p)
     y0 = r - a * np.cos(phi0)
     w_up = w0 + dzeta / i_s
-    gap_rate = vy0 - a * np.sin(phi0) * w_up          # eq 6
+    gap_rate = vy0 - a * np.sin(phi0) * w_up  # eq 6
     flags[~(gap_rate > 0.0)] |= NO_TAKEOFF
 
     # 2. Flight (eqs 12-14). Torque T on the body (-T) from t_on on, if not gated by contact.
@@ -354,8 +370,9 @@ def _takeoff_flight_impact(phi0, w0, torque, dzeta, p):
     live = (flags & FATAL) == 0
     zero = np.zeros(n)
     phi, w = phi_td, w_td
-    monitor.add(phi, w, stance_acceleration(phi, w, np.where(hold_left > 0, 0.0, torque), p),
-                p, live)
+    monitor.add(
+        phi, w, stance_acceleration(phi, w, np.where(hold_left > 0, 0.0, torque), p), p, live
+    )
     n_hold = math.ceil(float(np.max(np.where(live, hold_left, 0.0), initial=0.0)) / p.step)
     if n_hold > 0:
         h1 = hold_left / n_hold
@@ -363,8 +380,12 @@ def _takeoff_flight_impact(phi0, w0, torque, dzeta, p):
             phi, w = _rk4(phi, w, zero, h1, p)
             monitor.add(phi, w, stance_acceleration(phi, w, zero, p), p, live & (h1 > 0))
     c.vx0, c.t_f, c.phi_td, c.w_td_minus, c.w_td = vx0, t_f, phi_td, w_td_minus, w_td
-    c.impact_n, c.impact_t, c.omega_td, c.flywheel_rate = impact_n, impact_t, omega_td, \
-        flywheel_rate
+    c.impact_n, c.impact_t, c.omega_td, c.flywheel_rate = (
+        impact_n,
+        impact_t,
+        omega_td,
+        flywheel_rate,
+    )
     c.hold_left, c.phi_hold, c.w_hold = hold_left, phi, w
     c.flags, c.monitor = flags, monitor
     return c
@@ -444,18 +465,25 @@ def _finish(c, phi_e, w_e, tau, reached, p):
     flags[live & (monitor.max_ratio > p.friction)] |= STANCE_SLIPS
     stance_time = c.hold_left + tau
     # Rolling advance in closed form: dx/dphi = a cos(phi) - R.
-    stance_dx = (p.eccentricity * (np.sin(phi_e) - np.sin(c.phi_td))
-                 - p.radius * (phi_e - c.phi_td))
+    stance_dx = p.eccentricity * (np.sin(phi_e) - np.sin(c.phi_td)) - p.radius * (phi_e - c.phi_td)
     nan_if_fatal = np.where((flags & FATAL) == 0, 1.0, np.nan)
     return MapResult(
-        phi=phi_e * nan_if_fatal, phi_dot=w_e * nan_if_fatal, flags=flags,
-        flight_time=c.t_f, stance_time=stance_time * nan_if_fatal,
+        phi=phi_e * nan_if_fatal,
+        phi_dot=w_e * nan_if_fatal,
+        flags=flags,
+        flight_time=c.t_f,
+        stance_time=stance_time * nan_if_fatal,
         period=(c.t_f + stance_time) * nan_if_fatal,
         distance=(c.vx0 * c.t_f + stance_dx) * nan_if_fatal,
-        touchdown_phi=c.phi_td, touchdown_phi_dot_minus=c.w_td_minus,
-        touchdown_phi_dot_plus=c.w_td, impact_normal=c.impact_n,
-        impact_tangential=c.impact_t, min_normal_force=monitor.min_normal,
-        max_friction_ratio=monitor.max_ratio, omega_rel_touchdown=c.omega_td)
+        touchdown_phi=c.phi_td,
+        touchdown_phi_dot_minus=c.w_td_minus,
+        touchdown_phi_dot_plus=c.w_td,
+        impact_normal=c.impact_n,
+        impact_tangential=c.impact_t,
+        min_normal_force=monitor.min_normal,
+        max_friction_ratio=monitor.max_ratio,
+        omega_rel_touchdown=c.omega_td,
+    )
 
 
 def _as_arrays(*values):
@@ -481,8 +509,9 @@ def return_map(phi0, phi_dot0, torque, impulse_limit, params=None):
         return value, k * (charge_rate[idx] - acc)
 
     live = (c.flags & FATAL) == 0
-    phi_e, w_e, tau, reached = _charge(c.phi_hold, c.w_hold, c.torque, live, impulse_reached,
-                                       p, c.monitor)
+    phi_e, w_e, tau, reached = _charge(
+        c.phi_hold, c.w_hold, c.torque, live, impulse_reached, p, c.monitor
+    )
     return _finish(c, phi_e, w_e, tau, reached, p)
 
 
@@ -514,8 +543,9 @@ def angle_section_map(phi0, phi_dot0, torque, impulse_limit, params=None):
     behind = live & (c.phi_hold <= target)
     c.flags[behind] |= NO_BRAKE
     live &= ~behind
-    phi_e, w_e, tau, reached = _charge(c.phi_hold, c.w_hold, c.torque, live, angle_reached, p,
-                                       c.monitor, abort=turned_back)
+    phi_e, w_e, tau, reached = _charge(
+        c.phi_hold, c.w_hold, c.torque, live, angle_reached, p, c.monitor, abort=turned_back
+    )
     impulse = p.impulse_gain * (c.flywheel_rate + c.torque / p.flywheel_inertia * tau - w_e)
     result = _finish(c, phi_e, w_e, tau, reached, p)
     return result, np.where((result.flags & FATAL) == 0, impulse, np.nan)

@@ -23,8 +23,10 @@ def map_jacobian(phi0, phi_dot0, torque, impulse_limit, params, step=1e-5):
 
     step: absolute in phi [rad]; in phi_dot it is step * max(1, |phi_dot|) [rad/s].
     """
-    phi0, w0, torque, dz = (np.asarray(v, dtype=float).ravel() for v in np.broadcast_arrays(
-        phi0, phi_dot0, torque, impulse_limit))
+    phi0, w0, torque, dz = (
+        np.asarray(v, dtype=float).ravel()
+        for v in np.broadcast_arrays(phi0, phi_dot0, torque, impulse_limit)
+    )
     n = phi0.size
     hp = np.full(n, step)
     hw = step * np.maximum(1.0, np.abs(w0))
@@ -64,8 +66,7 @@ class Stability:
     jacobian: np.ndarray
 
 
-def fixed_point_stability(phi0, phi_dot0, torque, impulse_limit, params,
-                          steps=DEFAULT_STEPS):
+def fixed_point_stability(phi0, phi_dot0, torque, impulse_limit, params, steps=DEFAULT_STEPS):
     """Eigenvalues of the linearised map at fixed points, with a two-step convergence check."""
     results = []
     for step in steps:
@@ -73,8 +74,9 @@ def fixed_point_stability(phi0, phi_dot0, torque, impulse_limit, params,
         results.append((jac, eigenvalues_2x2(jac)))
     (_, lam_a), (jac_b, lam_b) = results[0], results[-1]
     change = np.max(np.abs(lam_a - lam_b), axis=1)
-    return Stability(eigenvalues=lam_b, eig_max_abs=np.abs(lam_b[:, 0]), step_change=change,
-                     jacobian=jac_b)
+    return Stability(
+        eigenvalues=lam_b, eig_max_abs=np.abs(lam_b[:, 0]), step_change=change, jacobian=jac_b
+    )
 
 
 def iterate_map(phi0, phi_dot0, torque, impulse_limit, params, n_iter):
@@ -88,8 +90,7 @@ def iterate_map(phi0, phi_dot0, torque, impulse_limit, params, n_iter):
     flags = np.zeros(phi.size, dtype=np.int64)
     for _ in range(n_iter):
         alive = flags == 0
-        res = return_map(np.where(alive, phi, -0.5), np.where(alive, w, -1.0), torque, dz,
-                         params)
+        res = return_map(np.where(alive, phi, -0.5), np.where(alive, w, -1.0), torque, dz, params)
         fatal = alive & ((res.flags & FATAL) != 0)
         flags[fatal] = res.flags[fatal]
         phi = np.where(flags == 0, res.phi, np.nan)
@@ -109,12 +110,13 @@ def map_power(phi, phi_dot, torque, impulse_limit, params, k):
     return phi, phi_dot, flags
 
 
-def periodic_orbit(phi, phi_dot, torque, impulse_limit, params, k, iterations=8,
-                   step=1e-6):
+def periodic_orbit(phi, phi_dot, torque, impulse_limit, params, k, iterations=8, step=1e-6):
     """Newton on Gamma^k(z) = z from z (vectorised); returns (phi, phi_dot, residual,
     eig_max_abs of the k-cycle, flags)."""
-    phi, w, torque, dz = (np.array(v, dtype=float).ravel() for v in np.broadcast_arrays(
-        phi, phi_dot, torque, impulse_limit))
+    phi, w, torque, dz = (
+        np.array(v, dtype=float).ravel()
+        for v in np.broadcast_arrays(phi, phi_dot, torque, impulse_limit)
+    )
     n = phi.size
     hw = step * np.maximum(1.0, np.abs(w))
     jac = np.full((n, 2, 2), np.nan)
@@ -143,8 +145,9 @@ def periodic_orbit(phi, phi_dot, torque, impulse_limit, params, k, iterations=8,
     return phi, w, residual, eig, flags
 
 
-def classify_unstable(phi0, phi_dot0, torque, impulse_limit, params=None, n_iter=100,
-                      perturbation=1e-3, max_period=2):
+def classify_unstable(
+    phi0, phi_dot0, torque, impulse_limit, params=None, n_iter=100, perturbation=1e-3, max_period=2
+):
     """Where the map goes from an unstable fixed point, by iterating it (paper III-B).
 
     Iterates n_iter cycles with the fixed control from z* + perturbation along the dominant
@@ -155,8 +158,10 @@ def classify_unstable(phi0, phi_dot0, torque, impulse_limit, params=None, n_iter
     ...), or 'unsettled' (no cycle within n_iter, e.g. a slow drift when |lambda| ~ 1).
     """
     p = MapParams.default() if params is None else params
-    phi0, w0, torque, dz = (np.asarray(v, dtype=float).ravel() for v in np.broadcast_arrays(
-        phi0, phi_dot0, torque, impulse_limit))
+    phi0, w0, torque, dz = (
+        np.asarray(v, dtype=float).ravel()
+        for v in np.broadcast_arrays(phi0, phi_dot0, torque, impulse_limit)
+    )
     n = phi0.size
     labels = np.full(n, 'unsettled', dtype=object)
     if n == 0:
@@ -201,8 +206,7 @@ def classify_unstable(phi0, phi_dot0, torque, impulse_limit, params=None, n_iter
         if sel.size == 0:
             break
         idx = cur[sel]
-        ph, ww, residual, eig, flags = periodic_orbit(phi[sel], w[sel], torque[idx], dz[idx],
-                                                      p, k)
+        ph, ww, residual, eig, flags = periodic_orbit(phi[sel], w[sel], torque[idx], dz[idx], p, k)
         # A k-cycle must not be the fixed point itself (or a shorter cycle).
         ph1, ww1, _ = map_power(ph, ww, torque[idx], dz[idx], p, 1)
         distinct = np.abs(ph1 - ph) + np.abs(ww1 - ww) > 1e-6
@@ -212,8 +216,7 @@ def classify_unstable(phi0, phi_dot0, torque, impulse_limit, params=None, n_iter
     sel = np.flatnonzero(todo)
     if sel.size:
         idx = cur[sel]
-        ph, ww, residual, eig, flags = periodic_orbit(phi[sel], w[sel], torque[idx], dz[idx],
-                                                      p, 1)
+        ph, ww, residual, eig, flags = periodic_orbit(phi[sel], w[sel], torque[idx], dz[idx], p, 1)
         away = (np.abs(ph - phi0[idx]) > 1e-6) | (np.abs(ww - w0[idx]) > 1e-6)
         confirmed = (residual < 1e-9) & (eig < 1.0) & (flags == 0) & away
         labels[idx[confirmed]] = 'period-1'

@@ -93,10 +93,18 @@ class Epos2Client:
     ``serial.serial_for_url`` (tests only).
     """
 
-    def __init__(self, port: str, baud: int = 115200, node_id: int = 1,
-                 framing_name: str = FRAMING_V1, timeout: float = 0.5, retries: int = 3,
-                 resync_delay: float = 0.5, busy_delay: float = 0.002,
-                 serial_factory=None) -> None:
+    def __init__(
+        self,
+        port: str,
+        baud: int = 115200,
+        node_id: int = 1,
+        framing_name: str = FRAMING_V1,
+        timeout: float = 0.5,
+        retries: int = 3,
+        resync_delay: float = 0.5,
+        busy_delay: float = 0.002,
+        serial_factory=None,
+    ) -> None:
         if framing_name not in framing.FRAMINGS:
             raise ValueError(f'framing must be one of {framing.FRAMINGS}, not {framing_name!r}')
         self.port = port
@@ -120,8 +128,16 @@ class Epos2Client:
                 return
             try:
                 ser = self._factory(
-                    self.port, baudrate=self.baud, bytesize=8, parity='N', stopbits=1,
-                    xonxoff=False, rtscts=False, timeout=self.timeout, write_timeout=self.timeout)
+                    self.port,
+                    baudrate=self.baud,
+                    bytesize=8,
+                    parity='N',
+                    stopbits=1,
+                    xonxoff=False,
+                    rtscts=False,
+                    timeout=self.timeout,
+                    write_timeout=self.timeout,
+                )
             except (serial.SerialException, OSError, ValueError) as exc:
                 raise Epos2LinkError(f'cannot open EPOS2 port {self.port}: {exc}') from exc
             # real ttyS/ttyUSB only; a pty refuses with ValueError (research §1.11)
@@ -160,16 +176,18 @@ class Epos2Client:
     def write_object(self, obj: ObjectDef, value: int, retries: int | None = None) -> None:
         self.write_raw(obj.index, obj.subindex, encode(obj, int(value)), obj.label(), retries)
 
-    def read_raw(self, index: int, subindex: int, label: str = '',
-                 retries: int | None = None) -> bytes:
+    def read_raw(
+        self, index: int, subindex: int, label: str = '', retries: int | None = None
+    ) -> bytes:
         """The 4 data bytes of ReadObject ``index/subindex``."""
         what = f'ReadObject {label or f"0x{index:04X}/{subindex:02X}"}'
         payload = framing.read_request(index, subindex, self.node_id)
         answer = self.transaction(framing.OP_READ_OBJECT, payload, what, retries, 8)
         return self._check_answer(answer, what)
 
-    def write_raw(self, index: int, subindex: int, value: bytes, label: str = '',
-                  retries: int | None = None) -> None:
+    def write_raw(
+        self, index: int, subindex: int, value: bytes, label: str = '', retries: int | None = None
+    ) -> None:
         what = f'WriteObject {label or f"0x{index:04X}/{subindex:02X}"}'
         payload = framing.write_request(index, subindex, self.node_id, value)
         answer = self.transaction(framing.OP_WRITE_OBJECT, payload, what, retries, 4)
@@ -183,8 +201,14 @@ class Epos2Client:
         return value
 
     # ------------------------------------------------------------------ transactions
-    def transaction(self, opcode: int, payload: bytes, what: str = '',
-                    retries: int | None = None, answer_bytes: int | None = None) -> bytes:
+    def transaction(
+        self,
+        opcode: int,
+        payload: bytes,
+        what: str = '',
+        retries: int | None = None,
+        answer_bytes: int | None = None,
+    ) -> bytes:
         """Send one command, return the answer's data bytes; retried on link-level errors."""
         what = what or f'opcode 0x{opcode:02X}'
         attempts = 1 + (self.retries if retries is None else retries)
@@ -202,7 +226,8 @@ class Epos2Client:
                     answer = self._once(opcode, payload)
                     if answer_bytes is not None and len(answer) != answer_bytes:
                         raise Epos2ProtocolError(
-                            f'answer of {len(answer)} data bytes, {answer_bytes} expected')
+                            f'answer of {len(answer)} data bytes, {answer_bytes} expected'
+                        )
                 except RETRIED as exc:
                     self._count(exc)
                     last = exc
@@ -230,7 +255,7 @@ class Epos2Client:
         if ser is None:
             raise Epos2LinkError(f'EPOS2 port {self.port} is not open')
         try:
-            ser.reset_input_buffer()    # drop late bytes of an earlier, failed transaction
+            ser.reset_input_buffer()  # drop late bytes of an earlier, failed transaction
             if self.framing == FRAMING_V2:
                 return self._once_v2(ser, opcode, payload)
             return self._once_v1(ser, opcode, payload)
@@ -243,7 +268,8 @@ class Epos2Client:
         if len(data) < count:
             raise Epos2TimeoutError(
                 f'no {waiting_for} within {self.timeout * 1e3:.0f} ms '
-                f'({len(data)} of {count} bytes)')
+                f'({len(data)} of {count} bytes)'
+            )
         return data
 
     def _once_v1(self, ser, opcode: int, payload: bytes) -> bytes:
@@ -291,7 +317,8 @@ class Epos2Client:
                 return item.data
             if not chunk or time.monotonic() > deadline:
                 raise Epos2TimeoutError(
-                    f'no complete V2 answer within {self.timeout * 1e3:.0f} ms')
+                    f'no complete V2 answer within {self.timeout * 1e3:.0f} ms'
+                )
 
 
 def _args(exc: Epos2Error, prefix: str) -> tuple:

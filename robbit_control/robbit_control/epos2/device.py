@@ -24,10 +24,10 @@ class Epos2StateError(Epos2Error):
 
 
 class Epos2Feedback(NamedTuple):
-    position_counts: int   # 0x6064, motor side
-    velocity_rpm: int      # 0x2028 (default) or 0x606C, motor side
-    current_ma: int        # 0x2027 (default) or 0x6078
-    statusword: int        # 0x6041
+    position_counts: int  # 0x6064, motor side
+    velocity_rpm: int  # 0x2028 (default) or 0x606C, motor side
+    current_ma: int  # 0x2027 (default) or 0x6078
+    statusword: int  # 0x6041
 
 
 class Epos2Device:
@@ -38,11 +38,16 @@ class Epos2Device:
     (default, what HwMotorFeedback carries) or the instantaneous objects.
     """
 
-    def __init__(self, client: Epos2Client, max_current_ma: int = 5000,
-                 velocity_object: od.ObjectDef = od.VELOCITY_ACTUAL_AVERAGED,
-                 current_object: od.ObjectDef = od.CURRENT_ACTUAL_AVERAGED,
-                 state_timeout: float = 1.0, state_poll: float = 0.005,
-                 rate_window: int = 50) -> None:
+    def __init__(
+        self,
+        client: Epos2Client,
+        max_current_ma: int = 5000,
+        velocity_object: od.ObjectDef = od.VELOCITY_ACTUAL_AVERAGED,
+        current_object: od.ObjectDef = od.CURRENT_ACTUAL_AVERAGED,
+        state_timeout: float = 1.0,
+        state_poll: float = 0.005,
+        rate_window: int = 50,
+    ) -> None:
         self.client = client
         self.max_current_ma = int(max_current_ma)
         self.velocity_object = velocity_object
@@ -96,7 +101,8 @@ class Epos2Device:
             if time.monotonic() > deadline:
                 raise Epos2StateError(
                     f'after {step}: state {state} (statusword 0x{statusword:04X}), '
-                    f'{" or ".join(wanted)} expected within {self.state_timeout:.1f} s')
+                    f'{" or ".join(wanted)} expected within {self.state_timeout:.1f} s'
+                )
             time.sleep(self.state_poll)
 
     # ------------------------------------------------------------------ cyclic
@@ -119,12 +125,14 @@ class Epos2Device:
                 position_counts=client.read_object(od.POSITION_ACTUAL_VALUE),
                 velocity_rpm=client.read_object(self.velocity_object),
                 current_ma=client.read_object(self.current_object),
-                statusword=client.read_object(od.STATUSWORD))
+                statusword=client.read_object(od.STATUSWORD),
+            )
             state = od.device_state(feedback.statusword)
             if state != od.OPERATION_ENABLED:
                 raise Epos2StateError(
                     f'drive left operation enabled: {state} '
-                    f'(statusword 0x{feedback.statusword:04X})')
+                    f'(statusword 0x{feedback.statusword:04X})'
+                )
         except Epos2Error as exc:
             self._fail(exc, 'cycle')
             raise

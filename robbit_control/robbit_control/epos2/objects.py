@@ -18,8 +18,8 @@ class ObjectDef:
     name: str
     index: int
     subindex: int
-    dtype: str          # i8 u8 i16 u16 i32 u32
-    access: str         # 'rw', 'ro', 'wo'
+    dtype: str  # i8 u8 i16 u16 i32 u32
+    access: str  # 'rw', 'ro', 'wo'
     unit: str = ''
     unverified: bool = False
 
@@ -68,27 +68,34 @@ STATUSWORD = ObjectDef('statusword', 0x6041, 0x00, 'u16', 'ro')
 MODES_OF_OPERATION = ObjectDef('modes_of_operation', 0x6060, 0x00, 'i8', 'rw')
 MODES_OF_OPERATION_DISPLAY = ObjectDef('modes_of_operation_display', 0x6061, 0x00, 'i8', 'ro')
 CURRENT_SETTING_VALUE = ObjectDef('current_setting_value', 0x2030, 0x00, 'i16', 'rw', 'mA')
-CURRENT_DEMAND_VALUE = ObjectDef('current_demand_value', 0x2031, 0x00, 'i16', 'ro', 'mA',
-                                 unverified=True)
+CURRENT_DEMAND_VALUE = ObjectDef(
+    'current_demand_value', 0x2031, 0x00, 'i16', 'ro', 'mA', unverified=True
+)
 CURRENT_ACTUAL_VALUE = ObjectDef('current_actual_value', 0x6078, 0x00, 'i16', 'ro', 'mA')
-CURRENT_ACTUAL_AVERAGED = ObjectDef('current_actual_value_averaged', 0x2027, 0x00, 'i16', 'ro',
-                                    'mA')
+CURRENT_ACTUAL_AVERAGED = ObjectDef(
+    'current_actual_value_averaged', 0x2027, 0x00, 'i16', 'ro', 'mA'
+)
 VELOCITY_ACTUAL_VALUE = ObjectDef('velocity_actual_value', 0x606C, 0x00, 'i32', 'ro', 'rpm')
-VELOCITY_ACTUAL_AVERAGED = ObjectDef('velocity_actual_value_averaged', 0x2028, 0x00, 'i32', 'ro',
-                                     'rpm')
-VELOCITY_SENSOR_ACTUAL = ObjectDef('velocity_sensor_actual_value', 0x6069, 0x00, 'i32', 'ro',
-                                   'sensor units', unverified=True)
+VELOCITY_ACTUAL_AVERAGED = ObjectDef(
+    'velocity_actual_value_averaged', 0x2028, 0x00, 'i32', 'ro', 'rpm'
+)
+VELOCITY_SENSOR_ACTUAL = ObjectDef(
+    'velocity_sensor_actual_value', 0x6069, 0x00, 'i32', 'ro', 'sensor units', unverified=True
+)
 POSITION_ACTUAL_VALUE = ObjectDef('position_actual_value', 0x6064, 0x00, 'i32', 'ro', 'counts')
 MOTOR_TYPE = ObjectDef('motor_type', 0x6402, 0x00, 'u16', 'rw')
 CONTINUOUS_CURRENT_LIMIT = ObjectDef('continuous_current_limit', 0x6410, 0x01, 'u16', 'rw', 'mA')
 OUTPUT_CURRENT_LIMIT = ObjectDef('output_current_limit', 0x6410, 0x02, 'u16', 'rw', 'mA')
 POLE_PAIR_NUMBER = ObjectDef('pole_pair_number', 0x6410, 0x03, 'u8', 'rw')
-MAX_SPEED_CURRENT_MODE = ObjectDef('max_speed_in_current_mode', 0x6410, 0x04, 'u32', 'rw', 'rpm',
-                                   unverified=True)
-THERMAL_TIME_CONSTANT = ObjectDef('thermal_time_constant_winding', 0x6410, 0x05, 'u16', 'rw',
-                                  '0.1 s', unverified=True)
-ENCODER_PULSE_NUMBER = ObjectDef('encoder_pulse_number', 0x2210, 0x01, 'u32', 'rw', 'lines/rev',
-                                 unverified=True)
+MAX_SPEED_CURRENT_MODE = ObjectDef(
+    'max_speed_in_current_mode', 0x6410, 0x04, 'u32', 'rw', 'rpm', unverified=True
+)
+THERMAL_TIME_CONSTANT = ObjectDef(
+    'thermal_time_constant_winding', 0x6410, 0x05, 'u16', 'rw', '0.1 s', unverified=True
+)
+ENCODER_PULSE_NUMBER = ObjectDef(
+    'encoder_pulse_number', 0x2210, 0x01, 'u32', 'rw', 'lines/rev', unverified=True
+)
 SENSOR_TYPE = ObjectDef('sensor_type', 0x2210, 0x02, 'u16', 'rw')
 RS232_BAUD_RATE = ObjectDef('rs232_baud_rate', 0x2002, 0x00, 'u16', 'rw', unverified=True)
 RS232_FRAME_TIMEOUT = ObjectDef('rs232_frame_timeout', 0x2005, 0x00, 'u16', 'rw', 'ms')
@@ -96,7 +103,8 @@ VELOCITY_NOTATION_INDEX = ObjectDef('velocity_notation_index', 0x608B, 0x00, 'i8
 ERROR_REGISTER = ObjectDef('error_register', 0x1001, 0x00, 'u8', 'ro')
 
 OBJECTS: tuple[ObjectDef, ...] = tuple(
-    value for value in list(globals().values()) if isinstance(value, ObjectDef))
+    value for value in list(globals().values()) if isinstance(value, ObjectDef)
+)
 BY_KEY: dict[tuple[int, int], ObjectDef] = {obj.key: obj for obj in OBJECTS}
 BY_NAME: dict[str, ObjectDef] = {obj.name: obj for obj in OBJECTS}
 

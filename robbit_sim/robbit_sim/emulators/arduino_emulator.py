@@ -43,8 +43,13 @@ class ServoModel:
     60 deg per 0.19 s, an unverified figure [U].
     """
 
-    def __init__(self, speed_deg_s: float = 315.79, us_min: int = 1000, us_max: int = 2000,
-                 initial_us: int = 1500) -> None:
+    def __init__(
+        self,
+        speed_deg_s: float = 315.79,
+        us_min: int = 1000,
+        us_max: int = 2000,
+        initial_us: int = 1500,
+    ) -> None:
         self.speed = speed_deg_s
         self.us_min, self.us_max = us_min, us_max
         self._angle = self.angle_of(initial_us)
@@ -61,8 +66,9 @@ class ServoModel:
     def angle(self, now: float) -> float:
         step = self.speed * max(0.0, now - self._t)
         error = self._target - self._angle
-        return self._target if abs(error) <= step else self._angle + step * (1 if error > 0
-                                                                             else -1)
+        return (
+            self._target if abs(error) <= step else self._angle + step * (1 if error > 0 else -1)
+        )
 
 
 @dataclass
@@ -76,12 +82,22 @@ class ArduinoStats:
 class ArduinoServoCore:
     """The sketch, pure (bytes in / bytes out, time passed in); see the module docstring."""
 
-    def __init__(self, on_pulse: Callable[[int], None] | None = None, version: str = '1.0',
-                 pulse_min: int = 1000, pulse_max: int = 2000, engage_us: int = 1900,
-                 release_us: int = 1100, safe_engaged: bool = False, boot_time: float = 0.5,
-                 reset_on_open: bool = True, loop_latency: float = 0.0002,
-                 frame_period: float = 0.020, baud: int | None = None,
-                 servo: ServoModel | None = None) -> None:
+    def __init__(
+        self,
+        on_pulse: Callable[[int], None] | None = None,
+        version: str = '1.0',
+        pulse_min: int = 1000,
+        pulse_max: int = 2000,
+        engage_us: int = 1900,
+        release_us: int = 1100,
+        safe_engaged: bool = False,
+        boot_time: float = 0.5,
+        reset_on_open: bool = True,
+        loop_latency: float = 0.0002,
+        frame_period: float = 0.020,
+        baud: int | None = None,
+        servo: ServoModel | None = None,
+    ) -> None:
         self.on_pulse = on_pulse
         self.version = version
         self.pulse_min, self.pulse_max = pulse_min, pulse_max
@@ -94,8 +110,8 @@ class ArduinoServoCore:
         self.servo = servo or ServoModel(us_min=pulse_min, us_max=pulse_max)
         self.out = Scheduler(baud)
         self.stats = ArduinoStats()
-        self.pulse_us = release_us      # what the sketch commands
-        self.output_pulse_us = 0        # what the servo pin currently carries (0: detached)
+        self.pulse_us = release_us  # what the sketch commands
+        self.output_pulse_us = 0  # what the servo pin currently carries (0: detached)
         self.state = 'R'
         self._line = bytearray()
         self._overflow = False
@@ -135,7 +151,7 @@ class ArduinoServoCore:
         self._overflow = False
         self._boot_start = now
         self._booted_at = now + self.boot_time
-        self.output_pulse_us = 0            # pin detached while the bootloader runs
+        self.output_pulse_us = 0  # pin detached while the bootloader runs
         self.out.call(lambda: self._boot_done(now + self.boot_time, announce), self._booted_at)
 
     def _boot_done(self, now: float, announce: bool) -> None:
@@ -184,7 +200,7 @@ class ArduinoServoCore:
             self.stats.errors += 1
             return
         if self._take('corrupt_rx'):
-            raw = bytes(b if b == 0x20 else 0x3F for b in raw)   # every character -> '?'
+            raw = bytes(b if b == 0x20 else 0x3F for b in raw)  # every character -> '?'
         try:
             command = parse_command(raw.decode('ascii', 'replace'))
         except GrammarError as exc:
@@ -200,8 +216,9 @@ class ArduinoServoCore:
 
     def _set_pulse(self, pulse_us: int, now: float) -> None:
         self.pulse_us = pulse_us
-        self.state = ('E' if pulse_us == self.engage_us else
-                      'R' if pulse_us == self.release_us else 'U')
+        self.state = (
+            'E' if pulse_us == self.engage_us else 'R' if pulse_us == self.release_us else 'U'
+        )
         frames = (now - self._boot_start) / self.frame_period
         next_frame = self._boot_start + (int(frames) + 1) * self.frame_period
         self._pending = (next_frame, pulse_us)
@@ -209,7 +226,7 @@ class ArduinoServoCore:
 
     def _pulse_out(self, pulse_us: int, frame: float) -> None:
         if self._pending[0] == frame and self._pending[1] != pulse_us:
-            return              # superseded by a later command for the same servo frame
+            return  # superseded by a later command for the same servo frame
         self.output_pulse_us = pulse_us
         self.servo.command(pulse_us, frame)
         if self.on_pulse is not None:
@@ -232,8 +249,12 @@ class ArduinoEmulator:
     to :class:`ArduinoServoCore`.
     """
 
-    def __init__(self, on_pulse: Callable[[int], None] | None = None, link: str | None = None,
-                 **core_options) -> None:
+    def __init__(
+        self,
+        on_pulse: Callable[[int], None] | None = None,
+        link: str | None = None,
+        **core_options,
+    ) -> None:
         self.core = ArduinoServoCore(on_pulse=on_pulse, **core_options)
         self.server = PtyServer(self.core, link=link, detect_open=True, name='arduino-emulator')
 
@@ -271,6 +292,7 @@ class ArduinoEmulator:
         def call(self, *args, **kwargs):
             with self.server.lock:
                 return getattr(self.core, name)(*args, **kwargs)
+
         call.__name__ = name
         call.__doc__ = getattr(ArduinoServoCore, name).__doc__
         return call

@@ -38,15 +38,15 @@ _F = bytes((NEG_ACK,))
 _MODES = {1, 3, 6, 7, -1, -2, -3, -5, -6}
 
 _INITIAL_VALUES = {
-    od.CONTINUOUS_CURRENT_LIMIT: 5000,     # [U] EPOS2 24/5 rating
-    od.OUTPUT_CURRENT_LIMIT: 10000,        # [U]
-    od.POLE_PAIR_NUMBER: 7,                # EC 60 flat (research §2)
-    od.MAX_SPEED_CURRENT_MODE: 5000,       # [U]
-    od.MOTOR_TYPE: 10,                     # EC sinusoidal [U]
-    od.SENSOR_TYPE: 1,                     # [U]
-    od.ENCODER_PULSE_NUMBER: 500,          # [U]
+    od.CONTINUOUS_CURRENT_LIMIT: 5000,  # [U] EPOS2 24/5 rating
+    od.OUTPUT_CURRENT_LIMIT: 10000,  # [U]
+    od.POLE_PAIR_NUMBER: 7,  # EC 60 flat (research §2)
+    od.MAX_SPEED_CURRENT_MODE: 5000,  # [U]
+    od.MOTOR_TYPE: 10,  # EC sinusoidal [U]
+    od.SENSOR_TYPE: 1,  # [U]
+    od.ENCODER_PULSE_NUMBER: 500,  # [U]
     od.RS232_FRAME_TIMEOUT: 500,
-    od.RS232_BAUD_RATE: 7,                 # encoding [U]
+    od.RS232_BAUD_RATE: 7,  # encoding [U]
 }
 
 
@@ -56,8 +56,12 @@ class SimpleMotor:
     d(rpm)/dt = ``rpm_per_s_per_a`` · i; position in counts at ``counts_per_rev``.
     """
 
-    def __init__(self, rpm_per_s_per_a: float = 2000.0, counts_per_rev: int = 2000,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        rpm_per_s_per_a: float = 2000.0,
+        counts_per_rev: int = 2000,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.rpm_per_s_per_a = rpm_per_s_per_a
         self.counts_per_rev = counts_per_rev
         self.clock = clock
@@ -85,8 +89,11 @@ class SimpleMotor:
 class Epos2Drive:
     """Object dictionary + CiA 402 state machine + current mode (no dynamics)."""
 
-    def __init__(self, on_current_setpoint: Callable[[int], None] | None = None,
-                 feedback: Callable[[], tuple[int, int, int]] | None = None) -> None:
+    def __init__(
+        self,
+        on_current_setpoint: Callable[[int], None] | None = None,
+        feedback: Callable[[], tuple[int, int, int]] | None = None,
+    ) -> None:
         if feedback is None:
             motor = SimpleMotor()
             feedback = motor.feedback
@@ -124,21 +131,25 @@ class Epos2Drive:
                 self.state, self.fault_reason = od.SWITCH_ON_DISABLED, ''
             return
         if cw & 0x80:
-            return        # fault reset bit outside the fault state: no transition
-        if cw & 0x02 == 0:                                   # disable voltage
+            return  # fault reset bit outside the fault state: no transition
+        if cw & 0x02 == 0:  # disable voltage
             self.state = od.SWITCH_ON_DISABLED
-        elif cw & 0x04 == 0:                                 # quick stop
-            self.state = (od.QUICK_STOP_ACTIVE if state == od.OPERATION_ENABLED
-                          else od.SWITCH_ON_DISABLED)
-        elif cw & 0x0F == 0x06:                              # shutdown
+        elif cw & 0x04 == 0:  # quick stop
+            self.state = (
+                od.QUICK_STOP_ACTIVE if state == od.OPERATION_ENABLED else od.SWITCH_ON_DISABLED
+            )
+        elif cw & 0x0F == 0x06:  # shutdown
             if state in (od.SWITCH_ON_DISABLED, od.SWITCHED_ON, od.OPERATION_ENABLED):
                 self.state = od.READY_TO_SWITCH_ON
-        elif cw & 0x0F == 0x07:                              # switch on / disable operation
+        elif cw & 0x0F == 0x07:  # switch on / disable operation
             if state in (od.READY_TO_SWITCH_ON, od.OPERATION_ENABLED):
                 self.state = od.SWITCHED_ON
-        elif cw & 0x0F == 0x0F and state in (od.READY_TO_SWITCH_ON, od.SWITCHED_ON,
-                                             od.QUICK_STOP_ACTIVE):
-            self.state = od.OPERATION_ENABLED     # maxon also goes 0x0006 -> 0x000F directly
+        elif cw & 0x0F == 0x0F and state in (
+            od.READY_TO_SWITCH_ON,
+            od.SWITCHED_ON,
+            od.QUICK_STOP_ACTIVE,
+        ):
+            self.state = od.OPERATION_ENABLED  # maxon also goes 0x0006 -> 0x000F directly
 
     def _update_current(self) -> None:
         if self.state == od.OPERATION_ENABLED and self.mode == od.MODE_CURRENT:
@@ -174,9 +185,14 @@ class Epos2Drive:
             return self.statusword
         if obj is od.MODES_OF_OPERATION_DISPLAY:
             return self.mode
-        if obj in (od.POSITION_ACTUAL_VALUE, od.VELOCITY_ACTUAL_VALUE,
-                   od.VELOCITY_ACTUAL_AVERAGED, od.CURRENT_ACTUAL_VALUE,
-                   od.CURRENT_ACTUAL_AVERAGED, od.CURRENT_DEMAND_VALUE):
+        if obj in (
+            od.POSITION_ACTUAL_VALUE,
+            od.VELOCITY_ACTUAL_VALUE,
+            od.VELOCITY_ACTUAL_AVERAGED,
+            od.CURRENT_ACTUAL_VALUE,
+            od.CURRENT_ACTUAL_AVERAGED,
+            od.CURRENT_DEMAND_VALUE,
+        ):
             position, velocity, current = self.feedback()
             if obj is od.POSITION_ACTUAL_VALUE:
                 return _wrap(int(position), obj)
@@ -195,7 +211,7 @@ class Epos2Drive:
         if obj.access == 'ro':
             return od.ERR_READ_ONLY
         value = od.decode(obj, data)
-        if obj.size < 4 and any(data[obj.size:4]):
+        if obj.size < 4 and any(data[obj.size : 4]):
             # upper bytes set: the value does not fit the object's type
             return od.ERR_VALUE_TOO_HIGH
         if obj is od.MODES_OF_OPERATION and value not in _MODES:
@@ -224,17 +240,22 @@ def _clip(value: int, obj: od.ObjectDef) -> int:
 # ---------------------------------------------------------------------------- byte core
 
 IDLE, LEN, BODY, WAIT_HOST_READY, WAIT_HOST_END = (
-    'idle', 'len', 'body', 'wait_host_ready', 'wait_host_end')
+    'idle',
+    'len',
+    'body',
+    'wait_host_ready',
+    'wait_host_end',
+)
 
 
 @dataclass
 class Epos2CoreStats:
-    frames_ok: int = 0            # answer acknowledged by the host
-    rx_crc_errors: int = 0        # host frames with a bad CRC ('F' end ack)
-    host_nacks: int = 0           # host answered 'F' to our answer
-    frame_timeouts: int = 0       # partial host frame dropped after frame_timeout
-    answer_timeouts: int = 0      # host did not acknowledge our answer in time
-    resyncs: int = 0              # a new opcode arrived while we waited for an ack
+    frames_ok: int = 0  # answer acknowledged by the host
+    rx_crc_errors: int = 0  # host frames with a bad CRC ('F' end ack)
+    host_nacks: int = 0  # host answered 'F' to our answer
+    frame_timeouts: int = 0  # partial host frame dropped after frame_timeout
+    answer_timeouts: int = 0  # host did not acknowledge our answer in time
+    resyncs: int = 0  # a new opcode arrived while we waited for an ack
     injected: dict = field(default_factory=dict)
 
 
@@ -247,10 +268,17 @@ class Epos2Core:
     'error' takes the frame and answers abort code 0x0F00FFBF (the real EPOS2 is [U]).
     """
 
-    def __init__(self, drive: Epos2Drive | None = None, node_id: int = 1,
-                 framing_name: str = framing.FRAMING_V1, processing_delay: float = 0.0005,
-                 frame_timeout: float = 0.5, ack_timeout: float = 0.5,
-                 unknown_opcode: str = 'nack', baud: int | None = None) -> None:
+    def __init__(
+        self,
+        drive: Epos2Drive | None = None,
+        node_id: int = 1,
+        framing_name: str = framing.FRAMING_V1,
+        processing_delay: float = 0.0005,
+        frame_timeout: float = 0.5,
+        ack_timeout: float = 0.5,
+        unknown_opcode: str = 'nack',
+        baud: int | None = None,
+    ) -> None:
         self.drive = drive or Epos2Drive()
         self.node_id = node_id
         self.framing = framing_name
@@ -261,8 +289,16 @@ class Epos2Core:
         self.out = Scheduler(baud)
         self.stats = Epos2CoreStats()
         self._v2 = framing.V2Decoder()
-        self._faults = {'crc_error': 0, 'f_ready': 0, 'f_end': 0, 'drop_rx': 0, 'drop_tx': 0,
-                        'drop_rx_skip': 0, 'drop_tx_skip': 0, 'delay_count': 0}
+        self._faults = {
+            'crc_error': 0,
+            'f_ready': 0,
+            'f_end': 0,
+            'drop_rx': 0,
+            'drop_tx': 0,
+            'drop_rx_skip': 0,
+            'drop_tx_skip': 0,
+            'delay_count': 0,
+        }
         self._delay = 0.0
         self._reset(0.0)
 
@@ -436,7 +472,7 @@ class Epos2Core:
         for item in self._v2.feed(chunk):
             if isinstance(item, framing.FrameError):
                 self.stats.rx_crc_errors += 1
-                continue                    # no answer: the host times out and retries
+                continue  # no answer: the host times out and retries
             if self._take('f_end') or self._take('f_ready'):
                 continue
             frame = framing.encode_v2(ANSWER_OPCODE, self.execute(item.opcode, item.data))
@@ -469,6 +505,7 @@ class Epos2Core:
 
 # ---------------------------------------------------------------------------- pty
 
+
 class Epos2Emulator:
     """An emulated EPOS2 on a pseudo-terminal.
 
@@ -479,9 +516,13 @@ class Epos2Emulator:
     stands in.  ``start()`` returns the path to open (``link`` if given, else ``/dev/pts/N``).
     """
 
-    def __init__(self, on_current_setpoint: Callable[[int], None] | None = None,
-                 feedback: Callable[[], tuple[int, int, int]] | None = None,
-                 link: str | None = None, **core_options) -> None:
+    def __init__(
+        self,
+        on_current_setpoint: Callable[[int], None] | None = None,
+        feedback: Callable[[], tuple[int, int, int]] | None = None,
+        link: str | None = None,
+        **core_options,
+    ) -> None:
         self.drive = Epos2Drive(on_current_setpoint, feedback)
         self.core = Epos2Core(self.drive, **core_options)
         self.server = PtyServer(self.core, link=link, name='epos2-emulator')

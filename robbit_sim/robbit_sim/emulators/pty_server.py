@@ -31,14 +31,20 @@ _IDLE_POLL = 0.005
 
 
 class PtyServer:
-    def __init__(self, core, link: str | None = None, detect_open: bool = False,
-                 name: str = 'emulator', clock=time.monotonic) -> None:
+    def __init__(
+        self,
+        core,
+        link: str | None = None,
+        detect_open: bool = False,
+        name: str = 'emulator',
+        clock=time.monotonic,
+    ) -> None:
         self.core = core
         self.link = link
         self.detect_open = detect_open
         self.name = name
         self.clock = clock
-        self.lock = threading.RLock()     # every call into the core holds it
+        self.lock = threading.RLock()  # every call into the core holds it
         self.port = ''
         self.host_open = not detect_open
         self._master: int | None = None
@@ -81,8 +87,8 @@ class PtyServer:
 
     def _open_pty(self) -> None:
         master, slave = os.openpty()
-        tty.setraw(slave)          # raw before the host opens it (research §1.13)
-        os.set_blocking(master, False)   # select() can race with the host opening the port
+        tty.setraw(slave)  # raw before the host opens it (research §1.13)
+        os.set_blocking(master, False)  # select() can race with the host opening the port
         self._master, self.port = master, os.ttyname(slave)
         if self.detect_open:
             os.close(slave)
@@ -115,8 +121,7 @@ class PtyServer:
                     self.core.host_closed(self.clock())
                 self._silent_until = float('inf')
             else:
-                self._silent_until = (float('inf') if duration is None
-                                      else self.clock() + duration)
+                self._silent_until = float('inf') if duration is None else self.clock() + duration
 
     def reconnect(self) -> str:
         """End a disconnect; after a hangup this is a new pty (``port`` changes, ``link`` not)."""
@@ -144,7 +149,7 @@ class PtyServer:
             try:
                 readable, _, _ = select.select([master], [], [], wait)
             except (OSError, ValueError):
-                time.sleep(_IDLE_POLL)     # fd closed by disconnect() meanwhile
+                time.sleep(_IDLE_POLL)  # fd closed by disconnect() meanwhile
                 continue
             with self.lock:
                 if master != self._master:
@@ -174,4 +179,4 @@ class PtyServer:
                     with contextlib.suppress(OSError):
                         os.write(master, out)
             if data is None:
-                time.sleep(_IDLE_POLL / 2)   # nobody has the port open: EIO would spin
+                time.sleep(_IDLE_POLL / 2)  # nobody has the port open: EIO would spin
