@@ -123,7 +123,8 @@ def test_reset_returns_to_rest_without_rewinding_the_clock(ros_processes, test_n
     rest = rec.state[index]
     assert rest.y == pytest.approx(RobotParams().radius - RobotParams().eccentricity)
     assert rest.energy == pytest.approx(0.0, abs=1e-12)
-    assert stamp_s(rest.header.stamp) > stamp_s(moving.header.stamp)  # not rewound
+    # not rewound (the rest state may carry the very stamp of the reset period)
+    assert stamp_s(rest.header.stamp) >= stamp_s(moving.header.stamp)
     # the EPOS2 came back at zero current: the robot stays at rest
     test_node.spin_until(lambda: len(rec.state) > index + 100, timeout=10, what='100 states')
     for s in rec.state[index : index + 100]:
