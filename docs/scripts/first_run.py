@@ -15,7 +15,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt
 import numpy as np
 
-from robbit_analysis.sweep import classify_gait
+from robbit_analysis.metrics import classify_gait
 from robbit_control.msi import MsiCycle, MsiParams
 from robbit_sim.physics import RobotParams, Simulator
 

@@ -31,6 +31,7 @@ import time
 
 import numpy as np
 
+from robbit_analysis.metrics import GAIT_STRIDES, classify_gait
 from robbit_analysis.theory.cube import cube_lever, cube_speed
 
 SWEEP_COLUMNS = (
@@ -44,8 +45,6 @@ SWEEP_COLUMNS = (
     'gait',
     'flight_fraction',
 )
-GAIT_TOLERANCE = 0.02
-GAIT_STRIDES = 8
 
 
 def parse_range(text, name):
@@ -68,22 +67,6 @@ def parse_range(text, name):
     if not np.all(np.isfinite(values)):
         raise argparse.ArgumentTypeError(f'{name}: values must be finite, got {text!r}')
     return values
-
-
-def classify_gait(strides, tolerance=GAIT_TOLERANCE, last=GAIT_STRIDES):
-    """'period-1', 'period-2' or 'irregular' from the last brake-to-brake strides [s];
-    'none' with fewer than 4 strides."""
-    s = np.asarray(strides, dtype=float)[-last:]
-    if s.size < 4:
-        return 'none'
-    if np.all(np.abs(s - s.mean()) <= tolerance * s.mean()):
-        return 'period-1'
-    even, odd = s[0::2], s[1::2]
-    if np.all(np.abs(even - even.mean()) <= tolerance * even.mean()) and np.all(
-        np.abs(odd - odd.mean()) <= tolerance * odd.mean()
-    ):
-        return 'period-2'
-    return 'irregular'
 
 
 def simulate_chunk(
@@ -156,7 +139,7 @@ def simulate_chunk(
                 hop_frequency=len(times) / t_window,
                 period=float(strides.mean()) if strides.size else math.nan,
                 first_brake_time=float(ev[0, 0]) if len(ev) else math.nan,
-                gait=classify_gait(strides),
+                gait=classify_gait(strides[-GAIT_STRIDES:]),
                 flight_fraction=float(airborne[j]) / (steps - window_start),
             )
         )
