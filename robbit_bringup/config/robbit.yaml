@@ -146,6 +146,6 @@
     servo_retries: 2              # extra tries per command
     servo_ready_timeout: 3.0      # [s] wall, READY after the open-reset
     servo_reopen_period: 1.0      # [s] wall, reopen after a port/command error
-    encoder_timeout: 0.02         # [s]
+    encoder_timeout: 0.05         # [s] = motor_driver watchdog_timeout
     stale_brake: release          # release | engage
     enabled: true

@@ -121,7 +121,6 @@ class Monitor:
             DurabilityPolicy,
             QoSProfile,
             ReliabilityPolicy,
-            qos_profile_sensor_data,
         )
         from rosgraph_msgs.msg import Clock
 
@@ -138,10 +137,12 @@ class Monitor:
         self.first_state = None
         self.last_state = None
         self.events = []
-        self.node.create_subscription(Clock, '/clock', self._on_clock, qos_profile_sensor_data)
-        self.node.create_subscription(
-            RobotState, 'sim/state', self._on_state, qos_profile_sensor_data
-        )
+        # The stack only needs the latest clock and state: best effort with a depth of 1, so
+        # DDS drops what came in between two polls and this process does not compete with
+        # the nodes for the CPU by handling 2000 callbacks a second.
+        latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.node.create_subscription(Clock, '/clock', self._on_clock, latest)
+        self.node.create_subscription(RobotState, 'sim/state', self._on_state, latest)
         events_qos = QoSProfile(
             depth=100,
             reliability=ReliabilityPolicy.RELIABLE,
@@ -172,12 +173,10 @@ class Monitor:
         self.last_state = msg
 
     def spin_once(self, timeout=0.05):
-        """Handle callbacks for up to `timeout` s (every ready one, not just the first)."""
-        end = time.monotonic() + timeout
-        while True:
-            self.executor.spin_once(timeout_sec=max(0.0, min(0.01, end - time.monotonic())))
-            if time.monotonic() >= end:
-                return
+        """Wait `timeout` s, then handle what is ready (the latest sample of each stream)."""
+        time.sleep(timeout)
+        for _ in range(20):
+            self.executor.spin_once(timeout_sec=0.0)
 
     def missing_endpoints(self, publishers, subscribers) -> list[str]:
         missing = []

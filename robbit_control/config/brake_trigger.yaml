@@ -16,6 +16,6 @@
     servo_engage_us: 1600         # servo pulse, brake engaged [us]
     servo_release_us: 1500        # servo pulse, brake released [us]
     servo_link: topic             # topic: hw/servo/command (sim node) (read-only)
-    encoder_timeout: 0.02         # stale encoder after this long [s]
+    encoder_timeout: 0.05         # stale encoder after this long [s]
     stale_brake: release          # brake while stale: release | engage
     enabled: true                 # cycle runs from start-up (~/enable toggles it)

@@ -201,8 +201,9 @@ class BrakeTrigger(CountedPublishers, Node):
         declare(
             self,
             'encoder_timeout',
-            0.02,
-            'no encoder sample for this long [s, sim time]: torque 0, brake to stale_brake',
+            0.05,
+            'no encoder sample for this long [s, sim time]: torque 0, brake to stale_brake '
+            '(the motor_driver watchdog timeout; a real EPOS2 on RS232 samples every ~10 ms)',
             low=0.002,
             high=10.0,
         )
