@@ -15,13 +15,8 @@ throw an unknown impulse) until samples return; the cycle then restarts with a f
 
 from __future__ import annotations
 
-import signal
-
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.duration import Duration
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -29,13 +24,13 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
-from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import SetBool
 
+from robbit_control.driver_main import run_driver, safe_steps
 from robbit_control.links import PULSE_MAX_US, PULSE_MIN_US, SERVO_LINKS, make_servo_link
 from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
 from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
-from robbit_control.params import check_choices, declare, make_executor, pending
+from robbit_control.params import check_choices, declare, pending
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
@@ -374,39 +369,19 @@ class BrakeTrigger(CountedPublishers, Node):
         return response
 
     def stop(self) -> None:
-        """Torque 0 and brake released before the node goes."""
+        """Torque 0 and brake released before the node goes (each step on its own)."""
         stamp = self.get_clock().now().to_msg()
-        self._set_torque(0.0, stamp)
-        if self._brake:
-            self._set_brake(False, stamp)
-        self.torque_pub.wait_for_all_acked(Duration(seconds=0.3))
-        self.servo.close()
+        safe_steps(
+            self,
+            lambda: self._set_torque(0.0, stamp),
+            lambda: self._brake and self._set_brake(False, stamp),
+            lambda: self.torque_pub.wait_for_all_acked(Duration(seconds=0.3)),
+            self.servo.close,
+        )
 
 
 def main(args=None) -> None:
-    # Own signal handling so that `finally` still has a context to send torque 0 through.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
-    node = None
-    try:
-        node = BrakeTrigger()
-        # spin_once with a timeout, not spin(): with rclpy's signal handler off, Ctrl-C is
-        # only raised when the wait returns, and under sim time nothing may wake it.
-        executor = make_executor(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except InvalidParameterValueException as exc:
-        # A rejected start-up value (YAML or -p): say why, exit non-zero, no traceback.
-        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-        raise SystemExit(1) from None
-    finally:
-        if node is not None:
-            if rclpy.ok():
-                node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_driver(BrakeTrigger, NODE_NAME, args)
 
 
 if __name__ == '__main__':

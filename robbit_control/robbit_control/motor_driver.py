@@ -10,16 +10,11 @@ watchdog) are in the ROS-free :mod:`robbit_control.motor`.
 
 from __future__ import annotations
 
-import signal
-
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
 
+from robbit_control.driver_main import run_driver, safe_steps
 from robbit_control.motor import (
     TORQUE_REFERENCES,
     MotorController,
@@ -27,7 +22,7 @@ from robbit_control.motor import (
     MotorModel,
     flywheel_torque,
 )
-from robbit_control.params import check_choices, declare, make_executor, pending
+from robbit_control.params import check_choices, declare, pending
 from robbit_control.published import CountedPublishers
 from robbit_control.transports import MOTOR_TRANSPORTS, MotorFeedback, make_motor_transport
 from robbit_msgs.msg import EncoderState, MotorCommand, MotorState
@@ -259,38 +254,12 @@ class MotorDriver(CountedPublishers, Node):
         Each step on its own: when the ROS context is already gone the topic transport cannot
         publish any more, but a serial transport must still write 0 mA to the drive.
         """
-        for step in (self.controller.stop, self.transport.close):
-            try:
-                step()
-            except Exception as exc:  # shutdown must go on to the next step
-                self.get_logger().error(f'zero current on shutdown: {step.__qualname__}: {exc}')
+        safe_steps(self, self.controller.stop, self.transport.close)
         self.get_logger().info('zero current commanded on shutdown')
 
 
 def main(args=None) -> None:
-    # rclpy's own SIGINT handler would shut the context down before `finally` could still
-    # publish the zero-current command; take the signals ourselves instead.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
-    node = None
-    try:
-        node = MotorDriver()
-        # spin_once with a timeout, not spin(): with rclpy's signal handler off, Ctrl-C is
-        # only raised when the wait returns, and under sim time nothing may wake it.
-        executor = make_executor(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except InvalidParameterValueException as exc:
-        # A rejected start-up value (YAML or -p): say why, exit non-zero, no traceback.
-        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-        raise SystemExit(1) from None
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_driver(MotorDriver, NODE_NAME, args)
 
 
 if __name__ == '__main__':

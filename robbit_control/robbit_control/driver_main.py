@@ -1,0 +1,50 @@
+"""The `main()` of the two drivers: spin until Ctrl-C/SIGTERM, then make the hardware safe.
+
+rclpy's own SIGINT handler would shut the context down before `finally` could still publish
+the zero-torque/zero-current command, so the drivers take the signals themselves and spin with
+a timeout (with rclpy's handler off, Ctrl-C is only raised when a wait returns, and under sim
+time nothing else may wake it). `node.stop()` runs on every way out, its steps each guarded,
+so a serial link is made safe even when the ROS context is already gone.
+"""
+
+from __future__ import annotations
+
+import signal
+
+import rclpy
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
+
+from robbit_control.params import make_executor
+
+
+def safe_steps(node, *steps) -> None:
+    """Run each shutdown step even if an earlier one failed; log what failed."""
+    for step in steps:
+        try:
+            step()
+        except Exception as exc:  # shutdown must go on to the next step
+            node.get_logger().error(f'on shutdown: {getattr(step, "__qualname__", step)}: {exc}')
+
+
+def run_driver(node_class, node_name: str, args=None) -> None:
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    node = None
+    try:
+        node = node_class()
+        executor = make_executor(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except InvalidParameterValueException as exc:
+        # A rejected start-up value (YAML or -p): say why, exit non-zero, no traceback.
+        rclpy.logging.get_logger(node_name).fatal(str(exc))
+        raise SystemExit(1) from None
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
