@@ -129,22 +129,29 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
         stderr=subprocess.STDOUT,
         start_new_session=True,
     )
-    publisher = subprocess.Popen(
-        [sys.executable, __file__, 'publish', str(seconds), str(factor)],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    assert publisher.stdout.readline().strip() == 'READY'
-    topics = ['/clock', *('/robbit/' + t for t in RATES)]
-    while not all(f'matched 1 publisher(s) on {t}' in recorder_log.read_text() for t in topics):
-        time.sleep(0.05)  # the recorder logs the reader side of each match
-    publisher.stdin.write('go\n')
-    publisher.stdin.flush()
-    stdout, _ = publisher.communicate(timeout=seconds * 20 + 120)
-    result = json.loads(next(ln for ln in stdout.splitlines() if ln.startswith('RESULT '))[7:])
-    recorder.send_signal(signal.SIGINT)
-    recorder.wait(60)
+    try:
+        publisher = subprocess.Popen(
+            [sys.executable, __file__, 'publish', str(seconds), str(factor)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert publisher.stdout.readline().strip() == 'READY'
+        topics = ['/clock', *('/robbit/' + t for t in RATES)]
+        while not all(
+            f'matched 1 publisher(s) on {t}' in recorder_log.read_text() for t in topics
+        ):
+            time.sleep(0.05)  # the recorder logs the reader side of each match
+        publisher.stdin.write('go\n')
+        publisher.stdin.flush()
+        stdout, _ = publisher.communicate(timeout=seconds * 20 + 120)
+        result = json.loads(next(ln for ln in stdout.splitlines() if ln.startswith('RESULT '))[7:])
+    finally:  # never leave the recorder behind, whatever failed above
+        recorder.send_signal(signal.SIGINT)
+        try:
+            recorder.wait(60)
+        except subprocess.TimeoutExpired:
+            recorder.kill()
     counts, payload = {}, 0
     with open(bag, 'rb') as f:
         for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
