@@ -23,6 +23,8 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
+  <!-- The tests also build bags with robbit_bringup's mcap_writer; not declared, since
+       robbit_bringup runs analyze (exec_depend) and colcon orders on test deps too. -->
 
   <export>
     <build_type>ament_python</build_type>

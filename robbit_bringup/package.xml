@@ -13,6 +13,7 @@
   <exec_depend>robbit_msgs</exec_depend>
   <exec_depend>robbit_sim</exec_depend>
   <exec_depend>robbit_control</exec_depend>
+  <exec_depend>robbit_analysis</exec_depend>  <!-- demo runs analyze -->
   <exec_depend>mcap-ros2-support</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>launch</exec_depend>
