@@ -32,7 +32,7 @@ from robbit_control.servo_link import (
     parse_command,
 )
 
-from .pty_server import PtyServer
+from .pty_server import PtyDevice, PtyServer
 from .scheduler import Scheduler
 
 
@@ -241,7 +241,7 @@ class ArduinoServoCore:
         self.out.send(line, now + delay)
 
 
-class ArduinoEmulator:
+class ArduinoEmulator(PtyDevice):
     """The Arduino sketch on a pseudo-terminal; resets when the host opens the port.
 
     ``ArduinoEmulator(on_pulse=f)``: ``f(pulse_us: int)`` is called from the emulator thread
@@ -257,27 +257,6 @@ class ArduinoEmulator:
     ) -> None:
         self.core = ArduinoServoCore(on_pulse=on_pulse, **core_options)
         self.server = PtyServer(self.core, link=link, detect_open=True, name='arduino-emulator')
-
-    def start(self) -> str:
-        return self.server.start()
-
-    def stop(self) -> None:
-        self.server.stop()
-
-    def __enter__(self) -> ArduinoEmulator:
-        self.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    @property
-    def port(self) -> str:
-        return self.server.path
-
-    @property
-    def stats(self) -> ArduinoStats:
-        return self.core.stats
 
     @property
     def output_pulse_us(self) -> int:
@@ -307,9 +286,3 @@ class ArduinoEmulator:
         """Reboot the board now (a brown-out), as if the reset line had been pulsed."""
         with self.server.lock:
             self.core.reset(self.server.clock())
-
-    def disconnect(self, duration: float | None = None, hangup: bool = False) -> None:
-        self.server.disconnect(duration, hangup)
-
-    def reconnect(self) -> str:
-        return self.server.reconnect()

@@ -27,7 +27,7 @@ from robbit_control.epos2 import framing
 from robbit_control.epos2 import objects as od
 from robbit_control.epos2.framing import ANSWER_OPCODE, NEG_ACK, OK_ACK
 
-from .pty_server import PtyServer
+from .pty_server import PtyDevice, PtyServer
 from .scheduler import Scheduler
 
 _O = bytes((OK_ACK,))
@@ -506,7 +506,7 @@ class Epos2Core:
 # ---------------------------------------------------------------------------- pty
 
 
-class Epos2Emulator:
+class Epos2Emulator(PtyDevice):
     """An emulated EPOS2 on a pseudo-terminal.
 
     ``Epos2Emulator(on_current_setpoint=f, feedback=g)``: ``f(current_ma: int)`` is called
@@ -526,28 +526,6 @@ class Epos2Emulator:
         self.drive = Epos2Drive(on_current_setpoint, feedback)
         self.core = Epos2Core(self.drive, **core_options)
         self.server = PtyServer(self.core, link=link, name='epos2-emulator')
-
-    def start(self) -> str:
-        return self.server.start()
-
-    def stop(self) -> None:
-        self.server.stop()
-
-    def __enter__(self) -> Epos2Emulator:
-        self.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    @property
-    def port(self) -> str:
-        """Path the host opens: the stable ``link`` if given, else the current pty slave."""
-        return self.server.path
-
-    @property
-    def stats(self) -> Epos2CoreStats:
-        return self.core.stats
 
     @property
     def statusword(self) -> int:
@@ -579,9 +557,3 @@ class Epos2Emulator:
     def trip_fault(self, reason: str = 'injected') -> None:
         with self.server.lock:
             self.drive.trip_fault(reason)
-
-    def disconnect(self, duration: float | None = None, hangup: bool = False) -> None:
-        self.server.disconnect(duration, hangup)
-
-    def reconnect(self) -> str:
-        return self.server.reconnect()

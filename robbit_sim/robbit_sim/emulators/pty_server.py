@@ -180,3 +180,43 @@ class PtyServer:
                         os.write(master, out)
             if data is None:
                 time.sleep(_IDLE_POLL / 2)  # nobody has the port open: EIO would spin
+
+
+class PtyDevice:
+    """Base of the device emulators: a protocol core served on a pty by ``self.server``.
+
+    Subclasses set ``self.core`` and ``self.server`` (a :class:`PtyServer`); this gives them
+    the common life cycle (start/stop, ``with``), the port path, the core's statistics and the
+    link faults (disconnect/reconnect).
+    """
+
+    core: object
+    server: PtyServer
+
+    def start(self) -> str:
+        return self.server.start()
+
+    def stop(self) -> None:
+        self.server.stop()
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @property
+    def port(self) -> str:
+        """Path the host opens: the stable ``link`` if given, else the current pty slave."""
+        return self.server.path
+
+    @property
+    def stats(self):
+        return self.core.stats
+
+    def disconnect(self, duration: float | None = None, hangup: bool = False) -> None:
+        self.server.disconnect(duration, hangup)
+
+    def reconnect(self) -> str:
+        return self.server.reconnect()
