@@ -35,6 +35,11 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import ParameterException
+
+try:
+    from rclpy.experimental import EventsExecutor
+except ImportError:  # older rclpy
+    EventsExecutor = None
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -95,6 +100,7 @@ class SimulatedMocap:
         self.dropped = 0
         self._occluded = False
         self._previous = None
+        self._state_interval = NS_PER_S  # smallest sim/state interval seen (its nominal period)
         self._next_index = None
         self._next_exposure = None
         self._pending: deque[tuple[int, MocapFrame]] = deque()
@@ -113,6 +119,8 @@ class SimulatedMocap:
             self._next_index = -(-stamp_ns // self.frame_ns)  # first exposure at or after now
             self._next_exposure = self._draw_exposure(self._next_index)
         self._previous = current
+        if previous is not None and stamp_ns > previous[0]:
+            self._state_interval = min(self._state_interval, stamp_ns - previous[0])
         while self._next_exposure <= stamp_ns:
             exposure = self._next_exposure
             if previous is None or exposure <= previous[0]:
@@ -121,7 +129,11 @@ class SimulatedMocap:
             else:
                 w = (exposure - previous[0]) / (stamp_ns - previous[0])
                 planar = tuple(a + w * (b - a) for a, b in zip(previous[1:], current[1:]))
-            self._expose(exposure, *planar)
+            # Truth missing around this exposure (sim/state samples lost on a loaded host, a
+            # gap of over 3 nominal intervals): no pose rather than one interpolated across
+            # the gap, as a camera losing the body.
+            seen = previous is None or stamp_ns - previous[0] <= 3 * self._state_interval
+            self._expose(exposure, *planar, seen=seen)
             self._next_index += 1
             self._next_exposure = self._draw_exposure(self._next_index)
         out = []
@@ -129,7 +141,7 @@ class SimulatedMocap:
             out.append(self._pending.popleft()[1])
         return out
 
-    def _expose(self, exposure_ns: int, x: float, y: float, phi: float) -> None:
+    def _expose(self, exposure_ns: int, x: float, y: float, phi: float, seen=True) -> None:
         self.frames += 1
         rng = self.rng
         # draw every random number for every frame so dropouts do not shift the noise stream
@@ -140,7 +152,7 @@ class SimulatedMocap:
             self._occluded = u_burst >= self.p_recover
         else:
             self._occluded = u_burst < self.p_burst
-        if self._occluded or u_single < self.single_frame_loss:
+        if self._occluded or u_single < self.single_frame_loss or not seen:
             self.dropped += 1
             return
         position, q = planar_to_pose(x, y, phi)
@@ -301,7 +313,9 @@ def main(args=None) -> None:
     node = None
     try:
         node = MocapNode()
-        executor = SingleThreadedExecutor()
+        # The C++ events executor: a Python wait set rebuilt for each of the 1000 sim/state
+        # callbacks a second made this node fall behind (and lose truth) on a loaded host.
+        executor = EventsExecutor() if EventsExecutor is not None else SingleThreadedExecutor()
         executor.add_node(node)
         # bounded waits: our SIGINT/SIGTERM handler only runs between them
         while rclpy.ok() and not _STOP.is_set():

@@ -66,10 +66,15 @@ def test_sim_pose_matches_ground_truth_through_the_frame_map(ros_processes, test
     test_node.spin_until(
         # poses inside the recorded ground truth (this test's sim/state subscription can
         # match seconds after mocap_node's when discovery is slow)
+        # (counted against the truth received so far: on a slow host this test node's
+        # reliable sim/state stream can lag its best-effort poses for a while)
         lambda: (
             states
-            and sum(ns(p.header.stamp) > ns(states[0].header.stamp) for p in poses[-400:]) > 300
-            and ns(states[-1].header.stamp) > ns(poses[-1].header.stamp)
+            and sum(
+                ns(states[0].header.stamp) < ns(p.header.stamp) <= ns(states[-1].header.stamp)
+                for p in poses[-800:]
+            )
+            > 300
         ),
         timeout=60,
         what='300 poses',
