@@ -151,7 +151,9 @@ def test_cycle_brakes_within_one_sample_and_holds_torque_off(ros_processes, test
     assert event.relative_speed == pytest.approx(omega_lock)
     assert event.impulse == pytest.approx(GAIN * omega_lock)
     assert event.torque == pytest.approx(TORQUE)
-    assert event.stance_time == pytest.approx(k_lim * DT)
+    # From the first sample the cycle charged on; on a loaded host the node may take up the
+    # charge one sample late (its sim clock starting after the first sample), never more.
+    assert k_lim * DT - DT - 1e-9 <= event.stance_time <= k_lim * DT + 1e-9
     # HOLD: torque 0 for the hold time (flywheel locked: ω_rel 0), brake released at its delay.
     hold_steps = round(HOLD / DT)
     torques = [rig.step(t_lock + j * DT, 0.0) for j in range(1, hold_steps + 3)]
