@@ -198,7 +198,7 @@ class Monitor:
             *self._probes,
         }
 
-    def call_trigger(self, service: str, timeout: float = 5.0) -> bool | None:
+    def call_trigger(self, service: str, timeout: float = 2.0) -> bool | None:
         """Call a std_srvs/Trigger service if it exists; None when there is no such service."""
         from std_srvs.srv import Trigger
 
@@ -383,8 +383,7 @@ def run(args) -> int:
         ]
         children.append(Child(sim, sim_command, log_dir / f'{sim.name}.log', args.verbose))
         _wait_for_graph(monitor, nodes, children, stop_requested)
-        if monitor.call_trigger(f'{graph.NAMESPACE}/sim_node/start') is False:
-            raise StackError('sim_node refused to start (see its log)')
+        _start_sim(monitor, children, stop_requested)
         print(
             f'stack: graph connected ({len(children)} nodes); running {args.duration:g} s of '
             f'sim time, pacing {args.pacing}' + (f', recording {bag}' if bag else '')
@@ -511,6 +510,31 @@ def _wait_for_serial_links(monitor, children, stop_requested):
                 + ' (see the motor_driver / brake_trigger / *_emulator logs)'
             )
         monitor.spin_once(0.1)
+
+
+def _start_sim(monitor, children, stop_requested):
+    """Make sure the sim's clock runs: with `autostart` it does by itself; otherwise call
+    ~/start. A service call alone is not trusted: a response can be lost while the reply
+    endpoints are still matching, so the test is the clock moving past t = 0."""
+    service = f'{graph.NAMESPACE}/sim_node/start'
+    end = time.monotonic() + CONNECT_TIMEOUT
+    next_call = time.monotonic() + 2.0  # an autostarting sim starts within this
+    while not (monitor.sim_time or 0.0) > 0.0:
+        for child in children:
+            if not child.running():
+                raise StackError(
+                    f'{child.name} exited with code {child.proc.returncode} while the sim was '
+                    f'starting (log: {child.log_path})'
+                )
+        if stop_requested.is_set():
+            raise StackError('stopped before the sim started')
+        if time.monotonic() > end:
+            raise StackError(f'the sim clock did not start within {CONNECT_TIMEOUT:.0f} s')
+        if time.monotonic() > next_call:
+            if monitor.call_trigger(service) is False:
+                print(f'stack: no answer from {service} yet; trying again')
+            next_call = time.monotonic() + 2.0
+        monitor.spin_once(0.05)
 
 
 def _wait_for_graph(monitor, nodes, children, stop_requested):
