@@ -487,29 +487,45 @@ def _probe_serial_links(monitor):
     )
 
 
-def _wait_for_serial_links(monitor, children, stop_requested):
-    """Hold the sim until both serial links carry data (the EPOS2 cycles, the servo is up)."""
+def _wait_until(monitor, children, stop_requested, ready, phase, late, poll=0.1, tick=None):
+    """Spin until ready() is true; one-line StackError if a child dies, a stop is asked for,
+    or CONNECT_TIMEOUT passes (late() says what is still missing). tick() runs each turn."""
     end = time.monotonic() + CONNECT_TIMEOUT
-    while True:
-        waiting = [label for label, n in monitor.probe_counts.items() if n == 0]
-        if not waiting:
-            print('stack: serial links up (EPOS2 cycling, brake servo READY)', flush=True)
-            return
+    while not ready():
         for child in children:
             if not child.running():
                 raise StackError(
-                    f'{child.name} exited with code {child.proc.returncode} while the serial '
-                    f'links were coming up (log: {child.log_path})'
+                    f'{child.name} exited with code {child.proc.returncode} while {phase} '
+                    f'(log: {child.log_path})'
                 )
         if stop_requested.is_set():
-            raise StackError('stopped before the serial links were up')
+            raise StackError(f'stopped while {phase}')
         if time.monotonic() > end:
-            raise StackError(
-                f'serial links not up after {CONNECT_TIMEOUT:.0f} s: nothing on '
-                + ', '.join(waiting)
-                + ' (see the motor_driver / brake_trigger / *_emulator logs)'
-            )
-        monitor.spin_once(0.1)
+            raise StackError(f'not done after {CONNECT_TIMEOUT:.0f} s while {phase}: {late()}')
+        if tick is not None:
+            tick()
+        monitor.spin_once(poll)
+
+
+def _wait_for_serial_links(monitor, children, stop_requested):
+    """Hold the sim until both serial links carry data (the EPOS2 cycles, the servo is up)."""
+
+    def waiting():
+        return [label for label, n in monitor.probe_counts.items() if n == 0]
+
+    _wait_until(
+        monitor,
+        children,
+        stop_requested,
+        lambda: not waiting(),
+        'the serial links were coming up',
+        lambda: (
+            'nothing on '
+            + ', '.join(waiting())
+            + ' (see the motor_driver / brake_trigger / *_emulator logs)'
+        ),
+    )
+    print('stack: serial links up (EPOS2 cycling, brake servo READY)', flush=True)
 
 
 def _start_sim(monitor, children, stop_requested):
@@ -517,47 +533,39 @@ def _start_sim(monitor, children, stop_requested):
     ~/start. A service call alone is not trusted: a response can be lost while the reply
     endpoints are still matching, so the test is the clock moving past t = 0."""
     service = f'{graph.NAMESPACE}/sim_node/start'
-    end = time.monotonic() + CONNECT_TIMEOUT
-    next_call = time.monotonic() + 2.0  # an autostarting sim starts within this
-    while not (monitor.sim_time or 0.0) > 0.0:
-        for child in children:
-            if not child.running():
-                raise StackError(
-                    f'{child.name} exited with code {child.proc.returncode} while the sim was '
-                    f'starting (log: {child.log_path})'
-                )
-        if stop_requested.is_set():
-            raise StackError('stopped before the sim started')
-        if time.monotonic() > end:
-            raise StackError(f'the sim clock did not start within {CONNECT_TIMEOUT:.0f} s')
-        if time.monotonic() > next_call:
+    next_call = [time.monotonic() + 2.0]  # an autostarting sim starts within this
+
+    def call_start():
+        if time.monotonic() > next_call[0]:
             if monitor.call_trigger(service) is False:
                 print(f'stack: no answer from {service} yet; trying again')
-            next_call = time.monotonic() + 2.0
-        monitor.spin_once(0.05)
+            next_call[0] = time.monotonic() + 2.0
+
+    _wait_until(
+        monitor,
+        children,
+        stop_requested,
+        lambda: (monitor.sim_time or 0.0) > 0.0,
+        'the sim was starting',
+        lambda: 'the sim clock did not start',
+        poll=0.05,
+        tick=call_start,
+    )
 
 
 def _wait_for_graph(monitor, nodes, children, stop_requested):
     """Spin until every expected endpoint of `nodes` is matched (or a child dies)."""
     publishers, subscribers = graph.expected_endpoints(nodes)
-    end = time.monotonic() + CONNECT_TIMEOUT
-    while True:
-        missing = monitor.missing_endpoints(publishers, subscribers)
-        if not missing:
-            return
-        for child in children:
-            if not child.running():
-                raise StackError(
-                    f'{child.name} exited with code {child.proc.returncode} while the graph '
-                    f'was starting (log: {child.log_path})'
-                )
-        if stop_requested.is_set():
-            raise StackError('stopped before the graph was connected')
-        if time.monotonic() > end:
-            raise StackError(
-                f'graph not connected after {CONNECT_TIMEOUT:.0f} s: ' + '; '.join(missing)
-            )
-        monitor.spin_once(0.1)
+    _wait_until(
+        monitor,
+        children,
+        stop_requested,
+        lambda: not monitor.missing_endpoints(publishers, subscribers),
+        'the graph was starting',
+        lambda: (
+            'graph not connected: ' + '; '.join(monitor.missing_endpoints(publishers, subscribers))
+        ),
+    )
 
 
 def main(argv=None):

@@ -22,19 +22,9 @@ from robbit_bringup.mcap_writer import (
     qos_profiles_yaml,
     type_hash,
 )
+from robbit_testing import ROBBIT_MESSAGE_TYPES
 
-ROBBIT_TYPES = [
-    'BrakeCommand',
-    'BrakeEvent',
-    'EncoderState',
-    'GaitMetrics',
-    'HwMotorCommand',
-    'HwMotorFeedback',
-    'HwServoCommand',
-    'MotorCommand',
-    'MotorState',
-    'RobotState',
-]
+ROBBIT_TYPES = list(ROBBIT_MESSAGE_TYPES)  # every robbit_msgs type (tests/robbit_testing)
 
 
 def test_pose_stamped_schema_is_rosbag2s_layout():
