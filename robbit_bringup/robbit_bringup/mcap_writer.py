@@ -9,7 +9,8 @@ MCAP storage plugin in Jazzy (research/rosbag2_mcap.md §1, §7):
   + its text, read from the installed ``share/<pkg>/msg/<Type>.msg``;
 - one Channel per topic, ``message_encoding = 'cdr'``, metadata ``offered_qos_profiles`` (a YAML
   string, rosbag2 v9 enum spelling) and ``topic_type_hash`` (``RIHS01_<hex>``);
-- messages with ``log_time`` = receive time and ``publish_time`` = source time, ``sequence`` 0;
+- messages with ``log_time`` = receive time and ``publish_time`` = source time, ``sequence``
+  the publisher's sequence number (0 when unknown);
 - chunked, with all indexes and statistics; a final ``rosbag2`` Metadata record
   (``serialized_metadata``, BagMetadata version 9) so ``ros2 bag info`` sees the bag.
 
@@ -381,8 +382,18 @@ class McapBagWriter:
             }
             return channel_id
 
-    def write(self, name: str, data: bytes, log_time: int, publish_time: int | None = None):
-        """Append one serialized message; times in ns. publish_time defaults to log_time."""
+    def write(
+        self,
+        name: str,
+        data: bytes,
+        log_time: int,
+        publish_time: int | None = None,
+        sequence: int = 0,
+    ):
+        """Append one serialized message; times in ns. publish_time defaults to log_time.
+
+        sequence: the publisher's sequence number of the message (uint32; 0 when unknown).
+        """
         with self._lock:
             topic = self.topics[name]
             self._writer.add_message(
@@ -390,7 +401,7 @@ class McapBagWriter:
                 log_time=log_time,
                 data=data,
                 publish_time=log_time if publish_time is None else publish_time,
-                sequence=0,
+                sequence=sequence,
             )
             topic['count'] += 1
             if self.start_ns is None or log_time < self.start_ns:

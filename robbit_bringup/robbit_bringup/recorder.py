@@ -6,16 +6,32 @@
 Subscribes raw (CDR bytes, no deserialisation) to every requested topic as soon as a publisher
 for it appears (discovery keeps running until stop), with rosbag2's QoS rule: reliable /
 transient-local only if every publisher offers it. The file layout is mcap_writer's (rosbag2
-conventions). Timestamps:
+conventions).
 
-- ``log_time`` = receive time: with ``use_sim_time`` the latest /clock value seen by the
-  recorder (what ``node.now()`` would give); without it rmw's receive timestamp (system time).
+Messages are not dispatched by the executor one callback at a time: every ``poll_period`` s of
+wall time the node takes everything queued in each subscription (``take_all``). An executor
+dispatch costs 50-150 us of CPU per message, as much as the rest of the recorder together; a
+take costs a few us. The subscriptions' history (``queue_depth``) holds what arrives between
+two polls, and a latency of a few ms costs a recorder nothing.
+
+Timestamps:
+
+- ``log_time`` = receive time. With ``use_sim_time`` that is the recorder's sim time: the latest
+  /clock value, advanced by the header stamps of the messages it takes (a sim-time stamp is never
+  later than the moment its message arrives), so log times keep the stamps' resolution when
+  /clock runs slower than the sensors. A stamp more than 1 s ahead of the clock is not trusted
+  for this (a wall-clock stamp). Without sim time: rmw's receive timestamp (system time).
 - Before the first /clock message (sim time only) messages are held in memory and written with
   ``log_time`` = the first clock value when it arrives: nothing is dropped and the bag timeline
   never starts at 0 then jumps (rosbag2 instead drops them). They are not crash-safe until
   then. If no clock ever arrives they are written at stop with their header stamp (else 0).
 - ``publish_time`` = the message's ``header.stamp`` (its leading Time, so /clock's own value)
-  when its type starts with one, else the ``log_time``.
+  when its type starts with one, else the ``log_time``; a stamp that cannot be stored (negative)
+  is replaced by the ``log_time`` and counted.
+- ``sequence`` = the publisher's sequence number of the message (rmw's
+  publication_sequence_number). A gap in it on a topic with one publisher is a message the
+  recorder did not get; those are counted per topic, logged, and written to the bag (the
+  ``robbit_recorder`` metadata record and the rosbag2 record's custom data).
 
 The file is flushed every ``flush_period`` seconds of wall time (steady clock, also while sim
 time is paused) and finished cleanly on SIGINT/SIGTERM; the last log line gives the per-topic
@@ -45,6 +61,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 import rclpy
+from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -83,7 +100,9 @@ DEFAULT_TOPICS = [
     '/clock',
 ]
 ALL_TOPICS = '*'
-BATCH_TAKE = 200  # messages taken per callback dispatch at most
+TAKE_LIMIT = 20000  # messages taken from one subscription per poll at most
+FUTURE_STAMP_NS = 1_000_000_000  # a stamp this far ahead of /clock does not advance the time
+UINT64_MAX = (1 << 64) - 1
 _NEVER_RECORDED = ('/rosout', '/parameter_events')
 # DESIGN §4 types and the QoS the stack's publishers offer, subscribed at start-up (see
 # Recorder.subscribe_expected); discovery corrects any that the real offers contradict.
@@ -181,6 +200,26 @@ def message_class(type_name: str):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
+class PolledGroup(CallbackGroup):
+    """Entities that no executor dispatches: their owner takes their messages itself.
+
+    rclpy's executors leave out of the wait set every entity whose group cannot execute it.
+    """
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def _never_dispatched(*_args) -> None:  # pragma: no cover - a PolledGroup callback
+    raise AssertionError('recorder subscriptions are polled, never dispatched')
+
+
 class Recorder(Node):
     """Discovers the requested topics, subscribes raw and writes them to one MCAP file."""
 
@@ -250,6 +289,16 @@ class Recorder(Node):
             False,
             ParameterDescriptor(description='replace an existing output file', read_only=True),
         ).value
+        self.poll_period = self.declare_parameter(
+            'poll_period',
+            0.01,
+            ParameterDescriptor(
+                description='wall-clock period of taking the queued messages [s]; queue_depth '
+                'must hold what a topic brings in that time',
+                floating_point_range=[FloatingPointRange(from_value=0.001, to_value=1.0)],
+                read_only=True,
+            ),
+        ).value
         fsync = self.declare_parameter(
             'fsync',
             False,
@@ -275,6 +324,7 @@ class Recorder(Node):
             'flush_period': self.flush_period,
             'compression': compression,
             'queue_depth': self.queue_depth,
+            'poll_period': self.poll_period,
             'use_sim_time': self.sim_time,
             'namespace': self.get_namespace(),
         }
@@ -298,16 +348,20 @@ class Recorder(Node):
         self.skipped: set[str] = set()
         self.clock_ns: int | None = None
         self.received = 0
-        self.pending: list[tuple[str, bytes, int | None]] = []
+        self.unstampable = 0  # messages whose header stamp could not be stored
+        self.write_errors = 0  # messages the file did not take (logged, never fatal)
+        self.pending: list[tuple[str, bytes, int | None, int]] = []
+        self.polled = PolledGroup()
         self._clock_only = None
         if self.sim_time:
-            # Follows /clock for log_time until /clock itself is recorded (then that callback).
+            # Follows /clock for log_time until /clock itself is recorded (then that one).
             self._clock_only = self.create_subscription(
                 message_class('rosgraph_msgs/msg/Clock'),
                 '/clock',
-                self._on_clock_only,
-                QoSProfile(depth=10, reliability=QoSReliabilityPolicy.BEST_EFFORT),
+                _never_dispatched,
+                QoSProfile(depth=100, reliability=QoSReliabilityPolicy.BEST_EFFORT),
                 raw=True,
+                callback_group=self.polled,
             )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.discovery_period, self.discover, clock=steady)
@@ -429,20 +483,9 @@ class Recorder(Node):
         )
         stamped = has_header_first(definition)
         is_clock = self.sim_time and name == '/clock'
-        subscription = None
-
-        def on_message(data, info):
-            self._on_message(name, data, info, stamped, is_clock)
-            # Take what else is queued on this topic now: one executor dispatch per batch
-            # instead of per message (rclpy's per-callback overhead is what limits the rate).
-            for _ in range(BATCH_TAKE):
-                with subscription.handle:
-                    taken = subscription.handle.take_message(msg_type, True)
-                if taken is None:
-                    break
-                self._on_message(name, taken[0], taken[1], stamped, is_clock)
-
-        subscription = self.create_subscription(msg_type, name, on_message, qos, raw=True)
+        subscription = self.create_subscription(
+            msg_type, name, _never_dispatched, qos, raw=True, callback_group=self.polled
+        )
         record = {
             'subscription': subscription,
             'type': type_name,
@@ -452,6 +495,8 @@ class Recorder(Node):
             'publishers_seen': -1,
             'matched': 0,
             'received': 0,
+            'lost': 0,  # gaps in the publisher's sequence numbers (one publisher only)
+            'last_sequence': None,
             'msg_type': msg_type,
             'stamped': stamped,
             'is_clock': is_clock,
@@ -481,68 +526,125 @@ class Recorder(Node):
 
     # -- messages -----------------------------------------------------------------------------
 
-    def _on_clock_only(self, data, info=None) -> None:
-        self._advance_clock(data)
-
-    def _advance_clock(self, data: bytes) -> None:
-        stamp = leading_stamp_ns(data)
+    def _advance_clock(self, stamp: int | None) -> None:
         if stamp is None:
             return
         first = self.clock_ns is None
         self.clock_ns = stamp if first else max(self.clock_ns, stamp)
         if first and self.pending:
-            for name, payload, source in self.pending:
-                self.bag.write(name, payload, stamp, stamp if source is None else source)
+            for name, payload, source, sequence in self.pending:
+                self._write(name, payload, stamp, source, sequence)
             self.get_logger().info(
                 f'clock started at {stamp * 1e-9:.3f} s: wrote {len(self.pending)} message(s) '
                 'received before it with that log time'
             )
             self.pending.clear()
 
+    def _count_sequence(self, record: dict, sequence) -> int:
+        """The publisher's sequence number (0 if unknown); counts the gaps before it."""
+        if not sequence:
+            return 0
+        last = record['last_sequence']
+        if last is not None and record['publishers_seen'] == 1 and sequence > last + 1:
+            record['lost'] += sequence - last - 1
+        if last is None or sequence > last:
+            record['last_sequence'] = sequence
+        return sequence
+
     def _on_message(self, name, data, info, stamped, is_clock) -> None:
         self.received += 1
-        self.records[name]['received'] += 1
+        record = self.records[name]
+        record['received'] += 1
         if name not in self.bag.topics:  # a message before discovery saw its publisher
             self._register(name, self.get_publishers_info_by_topic(name))
+        sequence = self._count_sequence(record, info.get('publication_sequence_number'))
         source = leading_stamp_ns(data) if stamped else None
         if not self.sim_time:
-            log_time = info['received_timestamp']
-        else:
-            if is_clock:
-                self._advance_clock(data)
-            if self.clock_ns is None:
-                self.pending.append((name, bytes(data), source))
-                return
-            log_time = self.clock_ns
-        self.bag.write(name, data, log_time, log_time if source is None else source)
+            self._write(name, data, info['received_timestamp'], source, sequence)
+            return
+        if is_clock:
+            self._advance_clock(source)
+        elif source is not None and self.clock_ns is not None:
+            # a sim-time stamp is never later than its arrival: it advances the recorder's time
+            if self.clock_ns < source <= self.clock_ns + FUTURE_STAMP_NS:
+                self.clock_ns = source
+        if self.clock_ns is None:
+            self.pending.append((name, bytes(data), source, sequence))
+            return
+        self._write(name, data, self.clock_ns, source, sequence)
+
+    def _write(self, name, data, log_time: int, source: int | None, sequence: int) -> None:
+        """One message into the file; a time it cannot store is replaced, never fatal."""
+        publish_time = log_time if source is None else source
+        if not 0 <= publish_time <= UINT64_MAX:
+            self.unstampable += 1
+            self.get_logger().warning(
+                f'{name}: header stamp {publish_time} ns cannot be stored: publish_time = '
+                f'log_time ({self.unstampable} so far)',
+                throttle_duration_sec=5.0,
+            )
+            publish_time = log_time
+        try:
+            self.bag.write(name, data, log_time, publish_time, sequence & 0xFFFFFFFF)
+        except Exception as error:  # a bad message must not end the recording
+            self.write_errors += 1
+            self.get_logger().error(
+                f'{name}: message not written ({self.write_errors} so far): {error}',
+                throttle_duration_sec=5.0,
+            )
+
+    def take_all(self) -> int:
+        """Take what is queued in every subscription now (/clock first); returns the count."""
+        total = 0
+        if self._clock_only is not None:
+            subscription = self._clock_only
+            while True:
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, True)
+                if taken is None:
+                    break
+                self._advance_clock(leading_stamp_ns(taken[0]))
+        records = sorted(self.records.items(), key=lambda item: not item[1]['is_clock'])
+        for name, record in records:
+            subscription, msg_type = record['subscription'], record['msg_type']
+            stamped, is_clock = record['stamped'], record['is_clock']
+            for _ in range(TAKE_LIMIT):
+                with subscription.handle:
+                    taken = subscription.handle.take_message(msg_type, True)
+                if taken is None:
+                    break
+                self._on_message(name, taken[0], taken[1], stamped, is_clock)
+                total += 1
+        return total
 
     def drain(self) -> int:
         """Take everything still queued in the subscriptions (after the spin loop ended)."""
         total = 0
         while True:
-            taken = 0
-            for name, record in list(self.records.items()):
-                subscription = record['subscription']
-                while True:
-                    with subscription.handle:
-                        message = subscription.handle.take_message(record['msg_type'], True)
-                    if message is None:
-                        break
-                    self._on_message(
-                        name, message[0], message[1], record['stamped'], record['is_clock']
-                    )
-                    taken += 1
+            taken = self.take_all()
             total += taken
             if not taken:
                 return total
 
+    def losses(self) -> dict[str, int]:
+        """Messages missing per topic (publisher sequence gaps), topics with losses only."""
+        return {name: r['lost'] for name, r in sorted(self.records.items()) if r['lost']}
+
     def close(self) -> dict[str, int]:
         """Write what is held, finish the file; returns the per-topic counts."""
         if self.pending:  # the clock never started: header stamps are the best time we have
-            for name, payload, source in sorted(self.pending, key=lambda p: p[2] or 0):
-                self.bag.write(name, payload, source or 0, source or 0)
+            for name, payload, source, sequence in sorted(self.pending, key=lambda p: p[2] or 0):
+                self._write(name, payload, max(source or 0, 0), source, sequence)
             self.pending.clear()
-        self.bag.close(custom_data={'recorder': 'robbit_bringup/recorder'})
+        losses = self.losses()
+        health = {
+            'lost_messages': json.dumps(losses, sort_keys=True),
+            'lost_total': str(sum(losses.values())),
+            'unstampable_messages': str(self.unstampable),
+            'write_errors': str(self.write_errors),
+        }
+        self.bag.add_metadata('robbit_recorder', health)
+        self.bag.close(custom_data={'recorder': 'robbit_bringup/recorder', **health})
         return self.bag.counts()
 
 
@@ -564,7 +666,9 @@ def main(args=None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            # timers (discovery, flush) and services; the messages are taken in batches
+            executor.spin_once(timeout_sec=node.poll_period)
+            node.take_all()
         # Drain: what DDS already holds (every sample the publishers saw acknowledged), then
         # once more after a moment for samples still in flight.
         node.drain()
@@ -581,6 +685,14 @@ def main(args=None) -> int:
             total = sum(counts.values())
             listing = ', '.join(f'{t} {n}' for t, n in sorted(counts.items())) or 'no topics'
             node.get_logger().info(f'wrote {total} messages to {node.bag.path}: {listing}')
+            losses = node.losses()
+            if losses:
+                listing = ', '.join(f'{t} {n}' for t, n in losses.items())
+                node.get_logger().warning(
+                    f'lost {sum(losses.values())} messages (publisher sequence gaps): {listing}'
+                )
+            else:
+                node.get_logger().info('lost 0 messages (publisher sequence numbers complete)')
             node.destroy_node()
         rclpy.try_shutdown()
     return status
