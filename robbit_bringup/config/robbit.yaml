@@ -15,6 +15,7 @@
     run_parameters: ''           # YAML/JSON text or file path: written to the robbit record
     discovery_period: 0.2        # [s] wall clock
     queue_depth: 10000           # subscription history [messages]
+    poll_period: 0.01            # [s] wall clock: queued messages are taken this often
     overwrite: false
     fsync: false
 
@@ -38,7 +39,8 @@
     autostart: true
     wait_for_clock_subscribers: 0         # [0, 1000] hold t = 0 until /clock has this many
     control_period: 0.001                 # [s] [0.0001, 0.01]
-    clock_publish_rate: 1000.0            # [Hz] [1, 10000]
+    clock_publish_rate: 100.0             # [Hz] [1, 10000]; nodes stamp with the samples' own
+                                          # times, /clock only drives timers and watchdogs
     state_publish_rate: 1000.0            # [Hz] [1, 10000]
     rtf_log_period: 5.0                   # [s] [0, 3600]
     physics:
@@ -82,6 +84,7 @@
     frame_id: 'world'
     rate: 250.0                           # [Hz] [1, 2000]
     latency: 0.006                        # [s] [0, 1]
+    poll_period: 0.004                    # [s] [0, 0.1] wall time between sim/state takes
     frame_jitter: 0.0001                  # [s] [0, 0.01]
     position_noise_std: 0.0002            # [m] [0, 0.1]
     angle_noise_std: 0.00175              # [rad] [0, 0.5]
@@ -121,6 +124,7 @@
     torque_limit: 0.5             # [N*m]
     current_limit: 5.0            # [A]
     watchdog_timeout: 0.05        # [s]
+    command_heartbeat: 0.02       # [s] current sent on change and at least this often (0: always)
     state_rate: 100.0             # [Hz]
 
 /robbit/brake_trigger:
@@ -148,4 +152,6 @@
     servo_reopen_period: 1.0      # [s] wall, reopen after a port/command error
     encoder_timeout: 0.05         # [s] = motor_driver watchdog_timeout
     stale_brake: release          # release | engage
+    setpoint_heartbeat: 0.02      # [s] setpoint sent on change and at least this often (0: every
+                                  # sample); < motor_driver watchdog_timeout. Lockstep sets 0.
     enabled: true

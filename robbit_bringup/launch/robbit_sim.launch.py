@@ -26,13 +26,11 @@ def _nodes(context):
     hardware = LaunchConfiguration('hardware').perform(context)
     bag = LaunchConfiguration('bag').perform(context)
     ports = {'epos2': '/tmp/robbit-epos2.pty', 'servo': '/tmp/robbit-servo.pty'}
-    overrides = {
-        'sim_node': {
-            'pacing': LaunchConfiguration('pacing').perform(context),
-            'realtime_factor': float(LaunchConfiguration('realtime_factor').perform(context)),
-        },
-        'recorder': {'output': bag, 'run_parameters': config},
-    }
+    overrides = graph.pacing_parameters(
+        LaunchConfiguration('pacing').perform(context),
+        float(LaunchConfiguration('realtime_factor').perform(context)),
+    )
+    overrides['recorder'] = {'output': bag, 'run_parameters': config}
     return [
         Node(
             package=spec.package,

@@ -139,6 +139,21 @@ def sim_graph(record: bool = True, hardware: str = 'sim', ports: dict | None = N
     return nodes
 
 
+def pacing_parameters(pacing: str, realtime_factor: float = 1.0) -> dict[str, dict]:
+    """Per-node parameters a pacing mode needs, on top of the YAML (stack and launch file).
+
+    The sim gets the pacing. Lockstep also makes both drivers answer every sample
+    (heartbeat 0): the sim waits for a motor command stamped with each sample, so a setpoint
+    held back until it changes would stall it. Realtime and max pacing keep the YAML's
+    send-on-change heartbeats.
+    """
+    out = {'sim_node': {'pacing': pacing, 'realtime_factor': float(realtime_factor)}}
+    if pacing == 'lockstep':
+        out['brake_trigger'] = {'setpoint_heartbeat': 0.0}
+        out['motor_driver'] = {'command_heartbeat': 0.0}
+    return out
+
+
 def expected_endpoints(nodes) -> tuple[Counter, Counter]:
     """(publishers per fully qualified topic, subscribers per fully qualified topic)."""
     publishers, subscribers = Counter(), Counter()

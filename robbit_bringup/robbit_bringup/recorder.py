@@ -61,7 +61,6 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 import rclpy
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -83,6 +82,8 @@ from robbit_bringup.mcap_writer import (
     message_definition,
     qos_dict,
 )
+from robbit_control.polled import PolledGroup, take_all
+from robbit_control.polled import never_dispatched as _never_dispatched
 
 # DESIGN §4: every robbit topic (relative, so the namespace moves them), mocap and /clock.
 DEFAULT_TOPICS = [
@@ -198,26 +199,6 @@ def offered_qos(info) -> dict:
 def message_class(type_name: str):
     package, kind, name = type_name.split('/')
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
-
-
-class PolledGroup(CallbackGroup):
-    """Entities that no executor dispatches: their owner takes their messages itself.
-
-    rclpy's executors leave out of the wait set every entity whose group cannot execute it.
-    """
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
-
-
-def _never_dispatched(*_args) -> None:  # pragma: no cover - a PolledGroup callback
-    raise AssertionError('recorder subscriptions are polled, never dispatched')
 
 
 class Recorder(Node):
@@ -564,10 +545,13 @@ class Recorder(Node):
             return
         if is_clock:
             self._advance_clock(source)
-        elif source is not None and self.clock_ns is not None:
+        elif (
+            source is not None
+            and self.clock_ns is not None
+            and self.clock_ns < source <= self.clock_ns + FUTURE_STAMP_NS
+        ):
             # a sim-time stamp is never later than its arrival: it advances the recorder's time
-            if self.clock_ns < source <= self.clock_ns + FUTURE_STAMP_NS:
-                self.clock_ns = source
+            self.clock_ns = source
         if self.clock_ns is None:
             self.pending.append((name, bytes(data), source, sequence))
             return
@@ -597,23 +581,13 @@ class Recorder(Node):
         """Take what is queued in every subscription now (/clock first); returns the count."""
         total = 0
         if self._clock_only is not None:
-            subscription = self._clock_only
-            while True:
-                with subscription.handle:
-                    taken = subscription.handle.take_message(subscription.msg_type, True)
-                if taken is None:
-                    break
-                self._advance_clock(leading_stamp_ns(taken[0]))
+            for data in take_all(self._clock_only, TAKE_LIMIT):
+                self._advance_clock(leading_stamp_ns(data))
         records = sorted(self.records.items(), key=lambda item: not item[1]['is_clock'])
         for name, record in records:
-            subscription, msg_type = record['subscription'], record['msg_type']
             stamped, is_clock = record['stamped'], record['is_clock']
-            for _ in range(TAKE_LIMIT):
-                with subscription.handle:
-                    taken = subscription.handle.take_message(msg_type, True)
-                if taken is None:
-                    break
-                self._on_message(name, taken[0], taken[1], stamped, is_clock)
+            for data, info in take_all(record['subscription'], TAKE_LIMIT, raw=True):
+                self._on_message(name, data, info, stamped, is_clock)
                 total += 1
         return total
 

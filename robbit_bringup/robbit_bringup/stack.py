@@ -29,6 +29,7 @@ from ament_index_python.packages import (
 )
 
 from robbit_bringup import graph
+from robbit_bringup.health import NodeHealth, format_health, run_health
 
 STOP_TIMEOUT = 10.0  # s of wall time a child gets to exit after SIGINT before SIGKILL
 CONNECT_TIMEOUT = 30.0  # s of wall time for discovery of the whole graph
@@ -73,6 +74,7 @@ class Child:
             start_new_session=True,  # our signals reach it only when we forward them
         )
         self.problems = 0  # warning/error/fatal lines seen in the output
+        self.health = NodeHealth()  # counts and trips its log reports
         self._thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
         self._thread.start()
         print(f'stack: started {spec.name} (pid {self.proc.pid})', flush=True)
@@ -83,6 +85,7 @@ class Child:
                 log.write(line)
                 log.flush()
                 text = line.decode(errors='replace').rstrip()
+                self.health.feed(text)
                 problem = '[WARN]' in text or '[ERROR]' in text or '[FATAL]' in text
                 if problem:
                     self.problems += 1
@@ -124,6 +127,7 @@ class Monitor:
         )
         from rosgraph_msgs.msg import Clock
 
+        from robbit_control.polled import PolledGroup, never_dispatched, take_all
         from robbit_msgs.msg import BrakeEvent, RobotState
 
         self.context = rclpy.Context()
@@ -140,9 +144,16 @@ class Monitor:
         # The stack only needs the latest clock and state: best effort with a depth of 1, so
         # DDS drops what came in between two polls and this process does not compete with
         # the nodes for the CPU by handling 2000 callbacks a second.
+        # Taken directly each turn (robbit_control.polled), never dispatched one by one.
         latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.node.create_subscription(Clock, '/clock', self._on_clock, latest)
-        self.node.create_subscription(RobotState, 'sim/state', self._on_state, latest)
+        polled = PolledGroup()
+        self._clock_sub = self.node.create_subscription(
+            Clock, '/clock', never_dispatched, latest, callback_group=polled
+        )
+        self._state_sub = self.node.create_subscription(
+            RobotState, 'sim/state', never_dispatched, latest, callback_group=polled
+        )
+        self._take_all = take_all
         events_qos = QoSProfile(
             depth=100,
             reliability=ReliabilityPolicy.RELIABLE,
@@ -151,6 +162,7 @@ class Monitor:
         self.node.create_subscription(BrakeEvent, 'brake/events', self.events.append, events_qos)
         self._rclpy = rclpy
         self._probes: set[str] = set()
+        self._probe_subscriptions = []
         self.probe_counts: dict[str, int] = {}
 
     def probe(self, label: str, topic: str, msg_type, qos, accept=None) -> None:
@@ -162,7 +174,16 @@ class Monitor:
             if accept is None or accept(msg):
                 self.probe_counts[label] += 1
 
-        self.node.create_subscription(msg_type, topic, count, qos)
+        self._probe_subscriptions.append(
+            self.node.create_subscription(msg_type, topic, count, qos)
+        )
+
+    def end_probes(self) -> None:
+        """Drop the probe subscriptions (a 1 kHz probe would cost the run CPU for nothing)."""
+        for subscription in self._probe_subscriptions:
+            self.node.destroy_subscription(subscription)
+        self._probe_subscriptions.clear()
+        self._probes.clear()
 
     def _on_clock(self, msg):
         self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
@@ -175,7 +196,12 @@ class Monitor:
     def spin_once(self, timeout=0.05):
         """Wait `timeout` s, then handle what is ready (the latest sample of each stream)."""
         time.sleep(timeout)
-        for _ in range(20):
+        for msg in self._take_all(self._clock_sub):
+            self._on_clock(msg)
+        for msg in self._take_all(self._state_sub):
+            self._on_state(msg)
+        # events, probes, service replies: a few dispatches (each builds a wait set)
+        for _ in range(4):
             self.executor.spin_once(timeout_sec=0.0)
 
     def missing_endpoints(self, publishers, subscribers) -> list[str]:
@@ -327,10 +353,8 @@ def run(args) -> int:
     unknown = set(overrides) - {n.name for n in nodes}
     if unknown:
         raise StackError(f'-p names unknown node(s): {", ".join(sorted(unknown))}')
-    overrides.setdefault('sim_node', [])[:0] = [
-        ('pacing', args.pacing),
-        ('realtime_factor', float(args.realtime_factor)),
-    ]
+    for node_name, values in graph.pacing_parameters(args.pacing, args.realtime_factor).items():
+        overrides.setdefault(node_name, [])[:0] = list(values.items())
     if bag is not None:
         bag = pathlib.Path(bag)
         bag.parent.mkdir(parents=True, exist_ok=True)
@@ -445,7 +469,9 @@ def run(args) -> int:
             print(f'stack: {name_} exited with code {code} (log: {log_dir / (name_ + ".log")})')
     if summary is not None:
         summary.update({'bag': str(bag) if bag else None, 'logs': str(log_dir)})
+        summary['health'] = run_health({c.name: c.health for c in children}, graph.NAMESPACE)
         print(format_summary(summary))
+        print(format_health(summary['health']))
         if bag:
             print(f'  bag: {bag}')
         if args.summary_json:
@@ -525,6 +551,7 @@ def _wait_for_serial_links(monitor, children, stop_requested):
             + ' (see the motor_driver / brake_trigger / *_emulator logs)'
         ),
     )
+    monitor.end_probes()
     print('stack: serial links up (EPOS2 cycling, brake servo READY)', flush=True)
 
 

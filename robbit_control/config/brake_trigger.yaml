@@ -18,4 +18,5 @@
     servo_link: topic             # topic: hw/servo/command (sim node) (read-only)
     encoder_timeout: 0.05         # stale encoder after this long [s]
     stale_brake: release          # brake while stale: release | engage
+    setpoint_heartbeat: 0.02      # setpoint on change and at least this often [s]; 0: every sample
     enabled: true                 # cycle runs from start-up (~/enable toggles it)

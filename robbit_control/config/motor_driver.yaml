@@ -13,4 +13,5 @@
     torque_limit: 0.5             # |T| bound [N*m]
     current_limit: 5.0            # |i| bound [A], motor side (EPOS2 24/5)
     watchdog_timeout: 0.05        # no setpoint for this long -> zero current [s]
+    command_heartbeat: 0.02       # current on change and at least this often [s]; 0: every setpoint
     state_rate: 100.0             # motor/state rate [Hz] (read-only)

@@ -7,6 +7,10 @@ trigger is published as a BrakeEvent on ``brake/events`` (transient local). Ever
 carries the stamp of the encoder sample that caused it, so a trace can follow a sample through
 the graph.
 
+The setpoint goes out when it changes and otherwise every ``setpoint_heartbeat`` s of sim time
+(:mod:`robbit_control.heartbeat`), so motor_driver's watchdog sees a live stream at a fraction of
+the encoder rate; ``setpoint_heartbeat: 0`` answers every sample (lockstep pacing needs that).
+
 Safety: when no encoder sample came for ``encoder_timeout`` (sim time), the torque goes to
 zero and the brake to ``stale_brake`` (default release: with no speed reading a lock would
 throw an unknown impulse) until samples return; the cycle then restarts with a fresh stance.
@@ -27,6 +31,7 @@ from rclpy.qos import (
 from std_srvs.srv import SetBool
 
 from robbit_control.driver_main import run_driver, safe_steps
+from robbit_control.heartbeat import ChangeOrHeartbeat
 from robbit_control.links import PULSE_MAX_US, PULSE_MIN_US, SERVO_LINKS, make_servo_link
 from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
 from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
@@ -73,6 +78,7 @@ class BrakeTrigger(CountedPublishers, Node):
         self._stale = False
         self._setpoint = MotorCommand()
         self._brake_msg = BrakeCommand()
+        self._setpoint_due = ChangeOrHeartbeat(self.get_parameter('setpoint_heartbeat').value)
 
         self.torque_pub = self.create_publisher(MotorCommand, 'motor/torque_setpoint', COMMAND_QOS)
         self.brake_pub = self.create_publisher(BrakeCommand, 'brake/command', COMMAND_QOS)
@@ -209,6 +215,15 @@ class BrakeTrigger(CountedPublishers, Node):
             'brake state while the encoder is stale',
             choices=STALE_BRAKE_STATES,
         )
+        declare(
+            self,
+            'setpoint_heartbeat',
+            0.02,
+            'send the torque setpoint when it changes and at least this often [s, sim time]; '
+            'below motor_driver watchdog_timeout; 0: at every encoder sample (lockstep)',
+            low=0.0,
+            high=1.0,
+        )
         declare(self, 'enabled', True, 'run the cycle from start-up (see also ~/enable)')
 
     def _validate_parameters(self, params) -> SetParametersResult:
@@ -274,6 +289,8 @@ class BrakeTrigger(CountedPublishers, Node):
         names = {param.name for param in params}
         if names & CYCLE_PARAMETERS:
             self.cycle.params = self._msi_params()
+        if 'setpoint_heartbeat' in names:
+            self._setpoint_due.heartbeat = self.get_parameter('setpoint_heartbeat').value
         if names & {'servo_engage_us', 'servo_release_us'}:
             self.servo.set_pulse_widths(
                 self.get_parameter('servo_engage_us').value,
@@ -294,6 +311,16 @@ class BrakeTrigger(CountedPublishers, Node):
         self._brake = engage
 
     def _set_torque(self, torque: float, stamp) -> None:
+        """Publish the setpoint now (and count it as sent)."""
+        self._setpoint_due.offer(torque, _stamp_seconds(stamp))
+        self._publish_torque(torque, stamp)
+
+    def _offer_torque(self, torque: float, stamp, t: float) -> None:
+        """Publish the setpoint of sample ``t`` if it changed or the heartbeat is due."""
+        if self._setpoint_due.offer(torque, t):
+            self._publish_torque(torque, stamp)
+
+    def _publish_torque(self, torque: float, stamp) -> None:
         msg = self._setpoint
         msg.header.stamp = stamp
         msg.torque = torque
@@ -314,13 +341,13 @@ class BrakeTrigger(CountedPublishers, Node):
         if not self.enabled:
             if self._brake:
                 self._set_brake(False, stamp)
-            self._set_torque(0.0, stamp)
+            self._offer_torque(0.0, stamp, t)
             return
         out = self.cycle.update(t, msg.velocity)
         brake = bool(out.brake[0])
         if brake != self._brake:
             self._set_brake(brake, stamp)
-        self._set_torque(float(out.torque[0]), stamp)
+        self._offer_torque(float(out.torque[0]), stamp, t)
         if out.triggered[0]:
             event = BrakeEvent()
             event.header.stamp = stamp

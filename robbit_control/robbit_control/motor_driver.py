@@ -6,6 +6,10 @@ current through a :class:`~robbit_control.transports.MotorTransport` (``topic``:
 SI flywheel side, relative to the body, stamped with the sample's stamp) and, at
 ``state_rate``, ``motor/state``. All decisions (conversion, limits, NaN rejection, sim-time
 watchdog) are in the ROS-free :mod:`robbit_control.motor`.
+
+The current goes to the transport when it changes and otherwise every ``command_heartbeat`` s
+of sim time (:mod:`robbit_control.heartbeat`); ``command_heartbeat: 0`` forwards every
+setpoint (lockstep pacing: the sim waits for a command answering each sample).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from robbit_control.driver_main import run_driver, safe_steps
+from robbit_control.heartbeat import ChangeOrHeartbeat
 from robbit_control.motor import (
     TORQUE_REFERENCES,
     MotorController,
@@ -43,6 +48,7 @@ class MotorDriver(CountedPublishers, Node):
         )
         self._current_a = 0.0
         self._device_fault = ''
+        self._command_due = ChangeOrHeartbeat(self.get_parameter('command_heartbeat').value)
         self._encoder = EncoderState()
         self.encoder_pub = self.create_publisher(EncoderState, 'encoder', qos_profile_sensor_data)
         self.state_pub = self.create_publisher(MotorState, 'motor/state', 10)
@@ -145,6 +151,15 @@ class MotorDriver(CountedPublishers, Node):
         )
         declare(
             self,
+            'command_heartbeat',
+            0.02,
+            'send the motor current when it changes and at least this often [s, sim time]; '
+            '0: for every setpoint (lockstep)',
+            low=0.0,
+            high=1.0,
+        )
+        declare(
+            self,
             'state_rate',
             100.0,
             'motor/state publication rate [Hz, sim time]',
@@ -188,6 +203,7 @@ class MotorDriver(CountedPublishers, Node):
     def _apply_parameters(self, params) -> None:
         self.controller.limits = self._limits()
         self.controller.watchdog.timeout = self.get_parameter('watchdog_timeout').value
+        self._command_due.heartbeat = self.get_parameter('command_heartbeat').value
 
     # ------------------------------------------------------------------ data path
     def _now(self) -> float:
@@ -196,9 +212,13 @@ class MotorDriver(CountedPublishers, Node):
     def _on_setpoint(self, msg: MotorCommand) -> None:
         controller = self.controller
         was_tripped = controller.watchdog_tripped
-        command = controller.on_setpoint(self._now(), msg.torque)
+        now = self._now()
+        command = controller.on_setpoint(now, msg.torque)
         # The setpoint's stamp (the encoder sample it answers) travels on: end-to-end tracing.
-        self.transport.send(command.current_ma, msg.header.stamp)
+        stamp = msg.header.stamp
+        t = stamp.sec + stamp.nanosec * 1e-9 or now  # the sample's time: finer than /clock
+        if self._command_due.offer(command.current_ma, t):
+            self.transport.send(command.current_ma, msg.header.stamp)
         if command.error:
             self.get_logger().error(command.error, throttle_duration_sec=1.0)
         elif command.limited:
@@ -228,8 +248,10 @@ class MotorDriver(CountedPublishers, Node):
         )
 
     def _check_watchdog(self) -> None:
-        command = self.controller.on_tick(self._now())
+        now = self._now()
+        command = self.controller.on_tick(now)
         if command is not None:
+            self._command_due.offer(command.current_ma, now)
             self.transport.send(command.current_ma)
             self.get_logger().error(command.error)
 

@@ -13,6 +13,9 @@ Backends (parameter `backend`):
   `dropout_mean_length` frames on average) and isolated frames with `single_frame_loss`; and
   publishes each frame `latency` after its exposure. Time comes from the sim/state stamps
   only, and the random generator is seeded, so two runs of the same sim give the same poses.
+  The 1 kHz states are taken in batches every `poll_period` s of wall time (robbit_control
+  .polled: a fraction of the CPU of one callback per state), so a pose goes out up to that
+  much later than its publication time; its stamp (the exposure) does not move.
   Defaults follow research/hardware_protocols.md §4.2/§4.5.
 - csv: replays a Motive CSV export (motive_csv) with its original timing on the node's clock
   (sim time when use_sim_time is true), scaled by `replay_rate`: frame i is published at
@@ -45,6 +48,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
+from robbit_control.polled import PolledGroup, never_dispatched, take_all
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import RobotState
 
@@ -194,11 +198,15 @@ class MocapNode(CountedPublishers, Node):
                 v['single_frame_loss'],
                 v['seed'],
             )
-            self.create_subscription(
+            self.poll_period = v['poll_period']
+            polled = self.poll_period > 0.0
+            # a polled history holds 1 s of 1 kHz states (the host may starve us that long)
+            self.state_sub = self.create_subscription(
                 RobotState,
                 'sim/state',
-                self._on_state,
-                QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+                never_dispatched if polled else self._on_state,
+                QoSProfile(depth=1000 if polled else 100, reliability=ReliabilityPolicy.RELIABLE),
+                callback_group=PolledGroup() if polled else None,
             )
             self.get_logger().info(
                 f'mocap_node: backend sim, {v["rate"]:g} Hz, latency {v["latency"] * 1e3:g} ms, '
@@ -259,6 +267,15 @@ class MocapNode(CountedPublishers, Node):
 
     # -- sim backend ------------------------------------------------------------------------
 
+    def poll(self) -> None:
+        """Take the states queued since the last poll (backend sim, poll_period > 0)."""
+        taken = 0
+        for msg in take_all(self.state_sub):
+            self._on_state(msg)
+            taken += 1
+        if taken:
+            self.count_received(self.state_sub.topic_name, taken)
+
     def _on_state(self, msg: RobotState) -> None:
         stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         for frame in self.model.add_state(stamp, msg.x, msg.y, msg.phi):
@@ -318,8 +335,12 @@ def main(args=None) -> None:
         executor = EventsExecutor() if EventsExecutor is not None else SingleThreadedExecutor()
         executor.add_node(node)
         # bounded waits: our SIGINT/SIGTERM handler only runs between them
+        polled = getattr(node, 'poll_period', 0.0) > 0.0
+        timeout = node.poll_period if polled else 0.1
         while rclpy.ok() and not _STOP.is_set():
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once(timeout_sec=timeout)
+            if polled:
+                node.poll()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, OSError, ParameterException) as error:

@@ -395,6 +395,17 @@ MOCAP_SPECS = (
         True,
     ),
     ParamSpec(
+        'poll_period',
+        0.004,
+        's',
+        'wall time between takes of the queued sim/state messages (backend sim): batches cost '
+        'a fraction of one callback per 1 kHz state; publication lags by up to this much, the '
+        'stamps (exposure times) do not move; 0: one callback per state',
+        0.0,
+        0.1,
+        True,
+    ),
+    ParamSpec(
         'frame_jitter',
         0.0001,
         's',
