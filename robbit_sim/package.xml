@@ -15,6 +15,7 @@
   <exec_depend>robbit_msgs</exec_depend>
   <exec_depend>robbit_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

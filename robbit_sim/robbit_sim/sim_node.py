@@ -33,14 +33,12 @@ Pacing (parameter `pacing`, changeable at run time):
   so their arrival order against the motor command does not matter: two lockstep runs are
   identical.
 
-`SimulatedHardware` (physics + device models, one period at a time) uses no ROS API; only
-`SimNode` translates messages and parameters to calls on it.
+`SimulatedHardware` (hardware.py: physics + device models, one period per compiled call) uses
+no ROS API; only `SimNode` translates messages and parameters to calls on it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-import math
 import signal
 import threading
 import time
@@ -58,173 +56,15 @@ from std_srvs.srv import Trigger
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand, RobotState
 
-from .devices import Epos2Model, ServoModel
-from .physics import RobotParams, Simulator
+from .hardware import NS_PER_S, PeriodState, SimulatedHardware, build_hardware  # noqa: F401
 from .sim_params import (
     SIM_SPECS,
     check_sim_values,
     declare_all,
     defaults,
-    epos2_from,
-    robot_params_from,
-    servo_from,
 )
 
-NS_PER_S = 1_000_000_000
 _SERVICE_POLL = 0.01  # [s] wall time between executor passes in max and realtime pacing
-
-
-@dataclass
-class PeriodState:
-    """Ground truth at the end of a period plus what happened during the publish interval."""
-
-    x: float
-    y: float
-    phi: float
-    x_dot: float
-    y_dot: float
-    phi_dot: float
-    flywheel_angle: float
-    flywheel_velocity: float
-    in_contact: bool
-    normal_impulse: float
-    tangential_impulse: float
-    brake_locked: bool
-    energy: float
-
-
-class SimulatedHardware:
-    """Physics + EPOS2 + servo for one robot, advanced one control period at a time. ROS-free.
-
-    Time is counted in whole periods (`period_index`) so it never drifts; `reset()` returns
-    the robot to rest without touching the period count (sim time stays monotonic).
-    """
-
-    def __init__(
-        self,
-        params: RobotParams,
-        epos2: Epos2Model,
-        servo: ServoModel,
-        control_period: float = 1e-3,
-    ) -> None:
-        steps = round(control_period / params.dt)
-        if steps < 1 or abs(steps * params.dt - control_period) > 1e-9 * control_period:
-            raise ValueError(
-                f'control_period {control_period} s is not a whole number of dt {params.dt} s'
-            )
-        self.params = params
-        self.steps_per_period = steps
-        self.control_period = control_period
-        self.period_ns = round(control_period * NS_PER_S)
-        self.sim = Simulator(params, n=1)
-        self.epos2 = epos2
-        self.servo = servo
-        self._servo_physics = params.brake_model == 'servo'
-        self._engage_side = servo.engage_pulse_us > servo.release_pulse_us
-        self._midpoint = 0.5 * (servo.engage_pulse_us + servo.release_pulse_us)
-        self.period_index = 0
-        self.resets = 0
-        self._clear_accumulators()
-
-    # -- commands ---------------------------------------------------------------------------
-
-    def command_current(self, current_ma: float) -> str:
-        """Motor current setpoint [mA, motor side]; returns '' or what was wrong with it."""
-        limit = self.epos2.current_limit_ma
-        if not math.isfinite(current_ma):
-            return f'current {current_ma} mA is not finite: ignored'
-        problem = ''
-        if abs(current_ma) > limit:
-            problem = f'current {current_ma} mA beyond the limit +-{limit:g} mA: clamped'
-        self.epos2.command(current_ma)
-        return problem
-
-    def command_pulse(self, pulse_us: float) -> str:
-        """Servo pulse width [µs]; returns '' or why it was ignored."""
-        low, high = self.servo.pulse_min_us, self.servo.pulse_max_us
-        if not (math.isfinite(pulse_us) and low <= pulse_us <= high):
-            return f'pulse width {pulse_us} us outside {low:g}-{high:g} us: ignored'
-        self.servo.command(pulse_us)
-        return ''
-
-    # -- time -------------------------------------------------------------------------------
-
-    @property
-    def time_ns(self) -> int:
-        """Sim time of the current period boundary [ns]."""
-        return self.period_index * self.period_ns
-
-    def _brake_level(self) -> bool:
-        if self._servo_physics:
-            # the physics moves the plate; it needs the side the servo is heading for
-            pulse = self.servo.pulse_us
-            return (pulse > self._midpoint) == self._engage_side
-        return self.servo.blocking
-
-    def advance(self) -> None:
-        """Step the physics over one control period, with the device models in the loop."""
-        sim, epos2, servo = self.sim, self.epos2, self.servo
-        h = self.params.dt
-        expected_samples = epos2.samples_taken + 1
-        for _ in range(self.steps_per_period):
-            q, u = sim.q[0], sim.u[0]
-            torque = epos2.update(h, q[3], u[3])
-            servo.update(h)
-            info = sim.step(torque, self._brake_level())
-            self._normal += info.normal_impulse[0]
-            self._tangential += info.tangential_impulse[0]
-            self._locked |= bool(info.brake_locked[0])
-        if epos2.samples_taken < expected_samples:
-            # the model's float clock ran a hair behind the period boundary: latch now
-            epos2.update(1e-9, sim.q[0, 3], sim.u[0, 3])
-        self.period_index += 1
-
-    def _clear_accumulators(self) -> None:
-        self._normal = 0.0
-        self._tangential = 0.0
-        self._locked = False
-
-    def state(self) -> PeriodState:
-        """Ground truth now; clears the impulse/lock accumulators of the publish interval."""
-        q, u = self.sim.q[0], self.sim.u[0]
-        last = self.sim.last
-        out = PeriodState(
-            float(q[0]),
-            float(q[1]),
-            float(q[2]),
-            float(u[0]),
-            float(u[1]),
-            float(u[2]),
-            float(q[3]),
-            float(u[3]),
-            bool(last.in_contact[0]),
-            float(self._normal),
-            float(self._tangential),
-            bool(self._locked),
-            float(self.sim.energy()[0]),
-        )
-        self._clear_accumulators()
-        return out
-
-    def feedback(self) -> tuple[int, int, int, int]:
-        """EPOS2 sample of the current boundary: (counts, rpm, mA, statusword)."""
-        return self.epos2.sample()
-
-    def reset(self) -> None:
-        """Robot at rest, devices at power-up (zero current, plate open); time unchanged."""
-        self.sim.reset()
-        self.epos2.reset()
-        self.servo.reset()
-        self._clear_accumulators()
-        self.resets += 1
-
-
-def build_hardware(values: dict) -> SimulatedHardware:
-    params = robot_params_from(values)
-    period = values['control_period']
-    return SimulatedHardware(
-        params, epos2_from(values, params.gear_ratio, period), servo_from(values), period
-    )
 
 
 # --------------------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from robbit_sim.physics import RobotParams, Simulator, rolling_state, solve_contact
+from robbit_sim.physics.simulator import BACKENDS
 
 P = RobotParams()
 
@@ -26,8 +27,9 @@ def contact_velocity(p, phi, u):
 # -- rest, flight, brake --------------------------------------------------------------------------
 
 
-def test_rest_posture_is_an_equilibrium():
-    sim = Simulator(P)
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_rest_posture_is_an_equilibrium(backend):
+    sim = Simulator(P, backend=backend)
     for _ in range(2000):
         info = sim.step(0.0, False)
     np.testing.assert_allclose(sim.q, [[0.0, P.radius - P.eccentricity, 0.0, 0.0]], atol=1e-15)
@@ -39,8 +41,9 @@ def test_rest_posture_is_an_equilibrium():
     assert sim.energy()[0] == pytest.approx(0.0, abs=1e-15)
 
 
-def test_free_flight_is_a_parabola_and_conserves_angular_momentum():
-    sim = Simulator(P)
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_free_flight_is_a_parabola_and_conserves_angular_momentum(backend):
+    sim = Simulator(P, backend=backend)
     q0, u0 = flight_state()
     sim.set_state(q0, u0)
     L0 = sim.angular_momentum()[0]
@@ -72,9 +75,10 @@ def test_free_flight_is_a_parabola_and_conserves_angular_momentum():
 
 
 @pytest.mark.parametrize('mass_model', ['total', 'body'])
-def test_ideal_brake_in_flight_gives_eqs_8_and_9(mass_model):
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_ideal_brake_in_flight_gives_eqs_8_and_9(mass_model, backend):
     p = P.replace(mass_model=mass_model)
-    sim = Simulator(p)
+    sim = Simulator(p, backend=backend)
     q0, u0 = flight_state(phid=-4.0, thd=58.0)
     sim.set_state(q0, u0)
     I_S, I_R = p.body_inertia, p.flywheel_inertia
@@ -101,9 +105,10 @@ def test_ideal_brake_in_flight_gives_eqs_8_and_9(mass_model):
     assert sim.u[0, 3] == pytest.approx(0.1 * p.dt * (1 / I_S + 1 / I_R), rel=1e-12)
 
 
-def test_servo_brake_closes_after_travel_catches_next_pin_and_opens_after_travel():
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_servo_brake_closes_after_travel_catches_next_pin_and_opens_after_travel(backend):
     p = P.replace(brake_model='servo')
-    sim = Simulator(p)
+    sim = Simulator(p, backend=backend)
     h, pitch = p.dt, 2 * math.pi / p.brake_pins
     n_travel = round(p.servo_travel_time / h)
     thd0 = 58.0
@@ -153,9 +158,10 @@ def eq15(p, torque):
 
 
 @pytest.mark.parametrize(('torque', 'phi0', 'phid0'), [(0.16, 0.0, -2.0), (0.3, 0.2, -4.0)])
-def test_rolling_with_large_friction_follows_eq15(torque, phi0, phid0):
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_rolling_with_large_friction_follows_eq15(torque, phi0, phid0, backend):
     p = P.replace(friction=10.0)
-    sim = Simulator(p)
+    sim = Simulator(p, backend=backend)
     q0, u0 = rolling_state(p, phi0, phid0)
     sim.set_state(q0, u0)
     steps = round(1.0 / p.dt)
@@ -172,11 +178,12 @@ def test_rolling_with_large_friction_follows_eq15(torque, phi0, phid0):
     assert np.ptp(phi) > 0.3  # it really rolled
 
 
-def test_slipping_contact_decelerates_at_mu_g_until_it_rolls():
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_slipping_contact_decelerates_at_mu_g_until_it_rolls(backend):
     # disc on its rest posture sliding forward without spin: Coulomb friction −μ m g slows the
     # CoM and spins the body until the contact point sticks, at t* = v0 / (μ g (1 + m d²/I_S))
     p = P.replace(friction=0.3)
-    sim = Simulator(p)
+    sim = Simulator(p, backend=backend)
     v0, d = 0.2, p.radius - p.eccentricity
     sim.set_state([0, d, 0, 0], [v0, 0, 0, 0])
     t_star = v0 / (p.friction * p.gravity * (1 + p.mass * d * d / p.body_inertia))
@@ -193,11 +200,12 @@ def test_slipping_contact_decelerates_at_mu_g_until_it_rolls():
     assert abs(ct) < 1e-12
 
 
-def test_passive_runs_never_gain_energy_over_20_s():
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_passive_runs_never_gain_energy_over_20_s(backend):
     starts = [rolling_state(P, phi, phid) for phi, phid in [(0.5, 0.0), (-1.0, 2.0), (0.0, -9.0)]]
     q = np.array([s[0] for s in starts] + [[0.0, 0.4, 1.0, 0.0]])
     u = np.array([s[1] for s in starts] + [[0.5, 0.0, -5.0, 30.0]])  # dropped, spinning
-    sim = Simulator(P, n=len(q))
+    sim = Simulator(P, n=len(q), backend=backend)
     sim.set_state(q, u)
     E0 = sim.energy()
     prev = E0
@@ -211,8 +219,9 @@ def test_passive_runs_never_gain_energy_over_20_s():
     assert sim.solver_fallbacks == 0
 
 
-def test_rest_posture_is_stable_under_small_perturbation():
-    sim = Simulator(P, n=2)
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_rest_posture_is_stable_under_small_perturbation(backend):
+    sim = Simulator(P, n=2, backend=backend)
     q, u = rolling_state(P, [0.08, 0.0], [0.0, 0.6])
     sim.set_state(q, u)
     E0 = sim.energy()
@@ -234,7 +243,8 @@ def test_rest_posture_is_stable_under_small_perturbation():
 
 
 @pytest.mark.parametrize('brake_model', ['ideal', 'servo'])
-def test_batch_of_n_equals_n_single_runs(brake_model):
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_batch_of_n_equals_n_single_runs(brake_model, backend):
     p = P.replace(brake_model=brake_model, servo_travel_time=0.01)
     rng = np.random.default_rng(7)
     n = 6
@@ -252,9 +262,9 @@ def test_batch_of_n_equals_n_single_runs(brake_model):
             sim.step(torque, brake)
         return sim.q, sim.u
 
-    qb, ub = run(Simulator(p, n), torque, slice(None))
+    qb, ub = run(Simulator(p, n, backend=backend), torque, slice(None))
     for i in range(n):
-        qs, us = run(Simulator(p, 1), torque[i], slice(i, i + 1))
+        qs, us = run(Simulator(p, 1, backend=backend), torque[i], slice(i, i + 1))
         np.testing.assert_allclose(qs[0], qb[i], rtol=0, atol=1e-12)
         np.testing.assert_allclose(us[0], ub[i], rtol=0, atol=1e-12)
 
@@ -262,9 +272,10 @@ def test_batch_of_n_equals_n_single_runs(brake_model):
 # -- the paper's controller -----------------------------------------------------------------------
 
 
-def test_impulse_limit_control_from_rest_hops_forward():
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_impulse_limit_control_from_rest_hops_forward(backend):
     p = P
-    sim = Simulator(p)
+    sim = Simulator(p, backend=backend)
     torque, impulse_limit, hold_off = 0.16, 0.059, 0.1
     brake_time = None
     flights, brakes, in_air = 0, 0, False
@@ -307,10 +318,11 @@ params_strategy = st.builds(
     thd=st.floats(-100.0, 100.0),
     brake=st.booleans(),
 )
-def test_no_step_creates_energy_and_impulses_obey_coulomb(p, phi, gap, vel, thd, brake):
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_no_step_creates_energy_and_impulses_obey_coulomb(p, phi, gap, vel, thd, brake, backend):
     # Exact arithmetic gives E⁺ ≤ E for every step with T = 0 (docs/model.md): the tolerance is
     # round-off only, relative to the energies involved.
-    sim = Simulator(p)
+    sim = Simulator(p, backend=backend)
     y = p.radius - p.eccentricity * math.cos(phi) + gap
     u0 = np.array([vel[0], vel[1], vel[2], thd])
     sim.set_state([0.0, y, phi, 0.0], u0)
@@ -422,3 +434,8 @@ def test_from_dict_accepts_field_names_and_names_unknown_keys():
 def test_simulator_rejects_bad_batch_size():
     with pytest.raises(ValueError):
         Simulator(P, n=0)
+
+
+def test_simulator_rejects_an_unknown_backend():
+    with pytest.raises(ValueError, match='backend'):
+        Simulator(P, backend='cuda')

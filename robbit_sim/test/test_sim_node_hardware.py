@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from robbit_sim.sim_node import build_hardware
+from robbit_sim.hardware import build_hardware
 from robbit_sim.sim_params import SIM_SPECS, defaults
 
 

@@ -24,6 +24,12 @@ Energy: with T = 0 every step is non-increasing in total energy, exactly (up to 
 the proof is in docs/model.md and the property is tested.
 
 The same code steps 1 or N robots: every state is a numpy array over the batch.
+
+Backends: 'numba' (default) steps with the compiled kernels of `compiled.py` (the same
+arithmetic, one robot at a time inside compiled code); 'numpy' is this module's array code,
+kept as the reference the compiled path is tested against. `run(steps, torque, brake)` runs
+many steps in one compiled call (the fast path of benches and one-robot runs); `step` costs
+one kernel call per step. A foot shape other than OffCentredDisc steps with numpy.
 """
 
 from __future__ import annotations
@@ -36,6 +42,9 @@ import numpy as np
 from .contact import solve_contact
 from .params import RobotParams
 from .shape import OffCentredDisc
+
+BACKENDS = ('numba', 'numpy')
+_N_ROWS = 12  # compiled.N_ROWS, without importing numba for the numpy backend
 
 
 class StepInfo(NamedTuple):
@@ -63,7 +72,11 @@ class Simulator:
     `q` and `u` return read-only (n, 4) copies; use `set_state` to write.
     """
 
-    def __init__(self, params: RobotParams | None = None, n: int = 1, shape=None) -> None:
+    def __init__(
+        self, params: RobotParams | None = None, n: int = 1, shape=None, backend: str = 'numba'
+    ) -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f'backend must be one of {BACKENDS}, got {backend!r}')
         if params is None:
             params = RobotParams()
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
@@ -90,9 +103,23 @@ class Simulator:
         self._pin_pitch = 2.0 * math.pi / p.brake_pins
         self._travel_steps = round(p.servo_travel_time / p.dt)
         self._y_rest = self.shape.rest_height()
-        # state: rows are coordinates, so each coordinate is one contiguous array
-        self._q = np.zeros((4, self.n))
-        self._u = np.zeros((4, self.n))
+        # state: rows are coordinates, so each coordinate is one contiguous array; rows 0-3 q,
+        # 4-7 u, 8-11 the brake state of the compiled kernels (compiled.py)
+        self._state = np.zeros((_N_ROWS, self.n))
+        self._q = self._state[0:4]
+        self._u = self._state[4:8]
+        if backend == 'numba' and not isinstance(self.shape, OffCentredDisc):
+            backend = 'numpy'
+        self.backend = backend
+        self._kernels = None
+        if backend == 'numba':
+            from . import compiled
+
+            self._kernels = compiled
+            self._pp = compiled.physics_vector(params, self.shape)
+            self._info = np.zeros((compiled.N_INFO, self.n))
+            self._torque_buf = np.zeros(self.n)
+            self._brake_buf = np.zeros(self.n, dtype=bool)
         self._y, self._phi, self._th = self._q[1], self._q[2], self._q[3]  # views, fixed
         self._rows_u = tuple(self._u)
         self._prev_brake = np.zeros(self.n, dtype=bool)
@@ -112,9 +139,8 @@ class Simulator:
 
     def reset(self) -> None:
         """Back to rest: φ = 0, y = R − a, x = 0, all velocities 0, brake open, t = 0."""
-        self._q[:] = 0.0
+        self._state[:] = 0.0
         self._q[1] = self._y_rest
-        self._u[:] = 0.0
         self._prev_brake[:] = False
         self._plate[:] = 0
         self._blocking[:] = False
@@ -163,6 +189,8 @@ class Simulator:
     @property
     def plate_closed(self) -> np.ndarray:
         """(n,) servo model: the plate is in the pins' path (always False for 'ideal')."""
+        if self._kernels is not None:
+            return self._state[10] != 0.0
         return self._blocking.copy()
 
     def energy(self) -> np.ndarray:
@@ -190,6 +218,8 @@ class Simulator:
         brake: bool or (n,) bool, the brake command level (True = engage).
         Returns the StepInfo, also kept as `self.last`.
         """
+        if self._kernels is not None:
+            return self._step_compiled(torque, brake)
         h = self._h
         torque = np.asarray(torque, dtype=float)
         brake = np.asarray(brake, dtype=bool)
@@ -261,6 +291,44 @@ class Simulator:
         self._steps += 1
         self.last = StepInfo(ln, lt, ln > 0.0, lock, lock_impulse)
         return self.last
+
+    def _controls(self, torque, brake):
+        T, b = self._torque_buf, self._brake_buf
+        T[:] = torque
+        b[:] = brake
+        return T, b
+
+    def _info_to_last(self) -> StepInfo:
+        info = self._info
+        ln, lt = info[0].copy(), info[1].copy()
+        self.last = StepInfo(ln, lt, ln > 0.0, info[2] != 0.0, info[3].copy())
+        return self.last
+
+    def _step_compiled(self, torque, brake) -> StepInfo:
+        T, b = self._controls(torque, brake)
+        self.solver_fallbacks += self._kernels.step_batch(self._state, self._pp, T, b, self._info)
+        self._steps += 1
+        return self._info_to_last()
+
+    def run(self, steps: int, torque=0.0, brake=False) -> StepInfo:
+        """`steps` steps with a fixed torque [N·m] and brake level (floats/bools or (n,)).
+
+        The same as calling `step(torque, brake)` `steps` times; with backend 'numba' it is one
+        compiled call. Returns the last step's StepInfo (also `self.last`).
+        """
+        steps = int(steps)
+        if steps < 1:
+            raise ValueError(f'steps must be >= 1, got {steps}')
+        if self._kernels is None:
+            for _ in range(steps):
+                self.step(torque, brake)
+            return self.last
+        T, b = self._controls(torque, brake)
+        self.solver_fallbacks += self._kernels.run_hold(
+            self._state, self._pp, T, b, steps, self._info
+        )
+        self._steps += steps
+        return self._info_to_last()
 
     def _servo_lock(self, brake, th, thd_f):
         """Servo brake: plate travel, pin catch, hold. Returns (lock mask, (snap mask, θ))."""
