@@ -15,6 +15,7 @@
   <exec_depend>robbit_sim</exec_depend>
   <exec_depend>robbit_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

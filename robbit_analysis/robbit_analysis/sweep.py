@@ -78,53 +78,34 @@ def simulate_chunk(
     hold_time=0.1,
     release_delay=0.05,
     return_events=False,
+    backend='numba',
 ):
     """Run one batch of controls from rest; returns a list of row dicts (SWEEP_COLUMNS).
 
     torque [N*m], impulse_limit [N*m*s]: equal-length 1-D arrays; duration, window [s];
     robot: RobotParams field dict. With return_events, also the brake (time, x, dzeta)
-    lists per robot.
+    lists per robot. backend 'numba' (default) runs the whole chunk, physics and the MSI cycle,
+    in one compiled call (robbit_sim.physics.compiled.msi_chunk); 'numpy' is the reference:
+    the numpy Simulator stepped with robbit_control.msi.MsiCycle. Both give the same rows.
     """
-    from robbit_control.msi import MsiCycle, MsiParams
-    from robbit_sim.physics import RobotParams, Simulator
+    from robbit_sim.physics import RobotParams
 
     params = RobotParams.from_dict(robot or {})
-    torque = np.asarray(torque, dtype=float)
-    limit = np.asarray(impulse_limit, dtype=float)
-    n = torque.size
-    sim = Simulator(params, n)
-    cycle = MsiCycle(
-        MsiParams(
-            torque=torque,
-            impulse_limit=limit,
-            hold_time=hold_time,
-            release_delay=release_delay,
-            impulse_gain=params.impulse_gain,
-        ),
-        n,
-    )
+    torque = np.ascontiguousarray(torque, dtype=float)
+    limit = np.ascontiguousarray(impulse_limit, dtype=float)
     steps = round(duration / params.dt)
     window_start = steps - round(min(window, duration) / params.dt)
-    events = [[] for _ in range(n)]
-    airborne = np.zeros(n)
-    x_start = np.zeros(n)
-    for k in range(steps):
-        if k == window_start:
-            x_start = sim.q[:, 0].copy()
-        out = cycle.update(sim.t, sim.u[:, 3])
-        if out.triggered.any():
-            t = sim.t
-            x = sim.q[:, 0]
-            for j in np.flatnonzero(out.triggered):
-                events[j].append((t, float(x[j]), float(out.impulse[j])))
-        info = sim.step(out.torque, out.brake)
-        if k >= window_start:
-            airborne += ~info.in_contact
-    x_end = sim.q[:, 0]
+    settings = (params, torque, limit, hold_time, release_delay, steps, window_start)
+    if backend == 'numba':
+        events, x_start, x_end, airborne = _chunk_compiled(*settings)
+    elif backend == 'numpy':
+        events, x_start, x_end, airborne = _chunk_reference(*settings)
+    else:
+        raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
     t_window = (steps - window_start) * params.dt
     t_from = window_start * params.dt
     rows = []
-    for j in range(n):
+    for j in range(torque.size):
         ev = np.array(events[j]).reshape(-1, 3)
         in_window = ev[ev[:, 0] >= t_from - 1e-12]
         dx = float(x_end[j] - x_start[j])
@@ -148,10 +129,87 @@ def simulate_chunk(
     return rows
 
 
+def _chunk_reference(params, torque, limit, hold_time, release_delay, steps, window_start):
+    """numpy Simulator + MsiCycle, one step at a time: (events, x_start, x_end, airborne)."""
+    from robbit_control.msi import MsiCycle, MsiParams
+    from robbit_sim.physics import Simulator
+
+    n = torque.size
+    sim = Simulator(params, n, backend='numpy')
+    cycle = MsiCycle(
+        MsiParams(
+            torque=torque,
+            impulse_limit=limit,
+            hold_time=hold_time,
+            release_delay=release_delay,
+            impulse_gain=params.impulse_gain,
+        ),
+        n,
+    )
+    events = [[] for _ in range(n)]
+    airborne = np.zeros(n)
+    x_start = np.zeros(n)
+    for k in range(steps):
+        if k == window_start:
+            x_start = sim.q[:, 0].copy()
+        out = cycle.update(sim.t, sim.u[:, 3])
+        if out.triggered.any():
+            t = sim.t
+            x = sim.q[:, 0]
+            for j in np.flatnonzero(out.triggered):
+                events[j].append((t, float(x[j]), float(out.impulse[j])))
+        info = sim.step(out.torque, out.brake)
+        if k >= window_start:
+            airborne += ~info.in_contact
+    return events, x_start, sim.q[:, 0], airborne
+
+
+def _chunk_compiled(params, torque, limit, hold_time, release_delay, steps, window_start):
+    """The same run in one call of compiled.msi_chunk: (events, x_start, x_end, airborne)."""
+    from robbit_control.msi import MsiParams
+    from robbit_sim.physics import Simulator, compiled
+
+    # the reference validates the control the same way (MsiCycle takes MsiParams)
+    MsiParams(
+        torque=torque,
+        impulse_limit=limit,
+        hold_time=hold_time,
+        release_delay=release_delay,
+        impulse_gain=params.impulse_gain,
+    )
+    n = torque.size
+    if limit.shape != (n,):
+        limit = np.ascontiguousarray(np.broadcast_to(limit, (n,)))
+    # a trigger needs the hold time to pass before the next: at most duration/hold + 1
+    cap = steps if hold_time <= 0.0 else min(steps, int(steps * params.dt / hold_time) + 2)
+    while True:
+        sim = Simulator(params, n, backend='numba')
+        buf = np.zeros((n, max(cap, 1), 3))
+        counts = np.zeros(n, dtype=np.int64)
+        x_start, airborne, _ = compiled.msi_chunk(
+            sim._state,
+            sim._pp,
+            torque,
+            limit,
+            params.impulse_gain,
+            float(hold_time),
+            float(release_delay),
+            steps,
+            window_start,
+            buf,
+            counts,
+        )
+        if counts.max(initial=0) <= cap:
+            break
+        cap = int(counts.max())
+    events = [[tuple(e) for e in buf[j, : counts[j]].tolist()] for j in range(n)]
+    return events, x_start, sim._state[0].copy(), airborne
+
+
 def _run_chunk(task):
-    """Picklable entry point: task = (chunk index, torques, limits, settings dict)."""
-    index, torque, limit, settings = task
-    rows = simulate_chunk(torque, limit, **settings)
+    """Picklable entry point: task = (chunk index, torques, limits, settings dict, backend)."""
+    index, torque, limit, settings, backend = task
+    rows = simulate_chunk(torque, limit, **settings, backend=backend)
     return index, rows
 
 
@@ -225,10 +283,15 @@ def run_sweep(
     extra=None,
     hold_time=0.1,
     release_delay=0.05,
+    backend='numba',
 ):
     """Simulate every control (paired 1-D arrays) and write DIR/sweep.csv; returns
     (rows, computed chunk indices). extra: dict of per-control columns carried along
-    (e.g. eig_max_abs, takeoff_angle of fixed-point actuations)."""
+    (e.g. eig_max_abs, takeoff_angle of fixed-point actuations).
+
+    backend 'numba' (default): local workers are threads of this process (the compiled chunk
+    releases the GIL, so there is no process start or re-import); 'numpy': spawned processes.
+    Both backends give the same rows, so chunks of either are reused on a re-run."""
     torque = np.asarray(torque, dtype=float).ravel()
     limit = np.asarray(impulse_limit, dtype=float).ravel()
     if torque.shape != limit.shape:
@@ -251,6 +314,7 @@ def run_sweep(
             torque[i * chunk_size : (i + 1) * chunk_size],
             limit[i * chunk_size : (i + 1) * chunk_size],
             settings,
+            backend,
         )
         for i in range(n_chunks)
         if not store.done(i)
@@ -283,7 +347,14 @@ def run_sweep(
                 finished(*future.result())
     elif tasks:
         workers = workers or min(len(tasks), os.cpu_count() or 1)
-        if workers > 1 and len(tasks) > 1:
+        if workers > 1 and len(tasks) > 1 and backend == 'numba':
+            from concurrent.futures import ThreadPoolExecutor
+            from concurrent.futures import as_completed as futures_completed
+
+            with ThreadPoolExecutor(workers) as pool:
+                for future in futures_completed([pool.submit(_run_chunk, t) for t in tasks]):
+                    finished(*future.result())
+        elif workers > 1 and len(tasks) > 1:
             import multiprocessing
 
             with multiprocessing.get_context('spawn').Pool(workers) as pool:
@@ -434,6 +505,12 @@ def build_parser():
     )
     parser.add_argument('--brake-model', choices=('ideal', 'servo'), default='ideal')
     parser.add_argument('--mass-model', choices=('total', 'body'), default='total')
+    parser.add_argument(
+        '--backend',
+        choices=('numba', 'numpy'),
+        default='numba',
+        help='time-stepper: compiled (default) or the numpy reference',
+    )
     parser.add_argument('--no-plot', action='store_true')
     parser.add_argument('--no-progress', action='store_true')
     return parser
@@ -491,6 +568,7 @@ def main(argv=None):
         scheduler=args.scheduler,
         progress=not args.no_progress,
         extra=extra,
+        backend=args.backend,
     )
     wall = time.perf_counter() - start
     print(

@@ -13,6 +13,8 @@ import subprocess
 import sys
 import time
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
@@ -103,6 +105,60 @@ def test_sweep_brake_times_equal_a_single_robot_cycle():
         assert rows[j]['first_brake_time'] == times[0]
 
 
+@pytest.mark.parametrize('brake_model', ['ideal', 'servo'])
+def test_compiled_sweep_csv_equals_the_reference(tmp_path, brake_model):
+    """The compiled chunk (physics + MSI cycle in one numba call) writes the same sweep.csv
+    as the numpy Simulator stepped with MsiCycle, byte for byte."""
+    torque = np.array([0.12, 0.16, 0.3, 0.2, 0.25, 0.1])
+    limit = np.array([0.045, 0.059, 0.055, 0.05, 0.065, 0.07])
+    kwargs = dict(
+        duration=3.0,
+        window=1.5,
+        chunk_size=3,
+        workers=2,
+        progress=False,
+        robot={'brake_model': brake_model},
+    )
+    ref, _ = sweep.run_sweep(torque, limit, out_dir=tmp_path / 'numpy', backend='numpy', **kwargs)
+    fast, _ = sweep.run_sweep(torque, limit, out_dir=tmp_path / 'numba', backend='numba', **kwargs)
+    assert fast == ref
+    assert (tmp_path / 'numba' / 'sweep.csv').read_text() == (
+        tmp_path / 'numpy' / 'sweep.csv'
+    ).read_text()
+    assert sum(float(r['hop_frequency']) > 0 for r in ref) >= 4
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    torque=st.lists(st.floats(0.05, 0.4), min_size=1, max_size=3),
+    limit=st.floats(0.02, 0.08),
+    hold=st.floats(0.0, 0.2),
+    release_share=st.floats(0.0, 1.0),
+    brake_model=st.sampled_from(['ideal', 'servo']),
+)
+def test_random_controls_give_the_same_rows_and_brake_events(
+    torque, limit, hold, release_share, brake_model
+):
+    args = (np.array(torque), np.full(len(torque), limit))
+    kwargs = dict(
+        duration=1.2,
+        window=0.6,
+        robot={'brake_model': brake_model},
+        hold_time=hold,
+        release_delay=hold * release_share,
+        return_events=True,
+    )
+    ref_rows, ref_events = sweep.simulate_chunk(*args, backend='numpy', **kwargs)
+    rows, events = sweep.simulate_chunk(*args, backend='numba', **kwargs)
+    assert [[e[0] for e in ev] for ev in events] == [[e[0] for e in ev] for ev in ref_events]
+    for ev, ref_ev in zip(events, ref_events, strict=True):
+        got, want = np.reshape(ev, (-1, 3)), np.reshape(ref_ev, (-1, 3))
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert sweep._rows_to_csv(rows, sweep.SWEEP_COLUMNS) == sweep._rows_to_csv(
+        ref_rows, sweep.SWEEP_COLUMNS
+    )
+
+
 def _read(path):
     with open(path, newline='') as f:
         return list(csv.DictReader(f))
@@ -143,6 +199,8 @@ def test_interrupted_sweep_resumes(tmp_path):
         '1',
         '--no-plot',
         '--no-progress',
+        '--backend',
+        'numpy',  # slow enough to be interrupted; the resume below computes with numba
         '--out',
         str(out),
     ]
