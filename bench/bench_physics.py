@@ -1,156 +1,270 @@
-"""Benchmark of the robbit_sim physics core: one robot, and a batch of 900 (the paper's Fig 7).
+"""Benchmark of the robbit_sim physics core, compiled (numba) and numpy, beside MuJoCo.
 
-Prints figures, asserts nothing about time. Every figure is also given as a ratio against a
-reference loop measured in the same process (a bare `np.add(a, b, out=a)` on arrays of the same
-length), so runs on busy or different machines can be compared.
+Prints figures, asserts nothing about time. Measured in the same run:
 
-    python bench/bench_physics.py [--n 900] [--sim-time 20] [--measure-time 2] [--profile]
+- one robot: the numpy reference `Simulator.step`, the compiled `Simulator.run` (many steps per
+  call, constant torque: the rocking stance), and the compiled sweep chunk with the MSI cycle;
+- a batch of 900 with the MSI control cycle (the paper's Fig 7 grid, 30 × 30 over torque
+  0.1-0.3 N·m and impulse limit 0.04-0.07 N·m·s), compiled on 1 and on 2 threads, and the
+  numpy reference (Simulator + MsiCycle, a short stretch, projected);
+- MuJoCo on the equivalent MJCF model bench/robbit_mujoco.xml (soft contact, see the file):
+  mj_step called from Python, its C loop (rollout of one robot) and a rollout of 64;
+- process start of the compiled path: a fresh interpreter with an empty numba cache (cold:
+  compilation) and again with the cache filled (warm).
 
-The batch runs the paper's control cycle per robot (torque until impulse_gain·θ̇ reaches the
-limit, brake, torque 0 for 0.1 s) over a 30 × 30 grid of torque 0.1-0.3 N·m and impulse limit
-0.04-0.07 N·m·s. With --measure-time shorter than --sim-time the 20 s figure is a projection
-from the measured stretch (said so in the output).
+    python bench/bench_physics.py [--sim-time 20] [--single-steps 5000000] [--no-mujoco]
 """
 
 from __future__ import annotations
 
 import argparse
-import cProfile
-import io
-import pstats
+from concurrent.futures import ThreadPoolExecutor
+import os
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
 
-from robbit_sim.physics import RobotParams, Simulator
+from robbit_sim.physics import RobotParams, Simulator, compiled
 
-TARGET_SINGLE = 600e3  # steps/s
-TARGET_BATCH = 10e6  # run·steps/s
+HERE = Path(__file__).resolve().parent
+MJCF = HERE / 'robbit_mujoco.xml'
+TORQUE = 0.16  # N·m, the one-robot load (rocking stance)
 
 
-def reference_op_time(n: int, reps: int = 20000) -> float:
-    """Seconds per bare numpy operation on arrays of length n (best of 3)."""
-    a, b = np.zeros(n), np.ones(n)
+def best_of(fn, repeats=3):
     best = float('inf')
-    for _ in range(3):
+    for _ in range(repeats):
         t0 = time.perf_counter()
-        for _ in range(reps):
-            np.add(a, b, out=a)
+        fn()
         best = min(best, time.perf_counter() - t0)
-    return best / reps
+    return best
 
 
-def time_steps(sim: Simulator, steps: int, torque, brake) -> float:
-    best = float('inf')
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            sim.step(torque, brake)
-        best = min(best, time.perf_counter() - t0)
-    return best / steps
-
-
-def bench_single(params: RobotParams, steps: int) -> float:
-    sim = Simulator(params, n=1)
-    for _ in range(2000):  # settle into a rocking stance with torque
-        sim.step(0.16, False)
-    return time_steps(sim, steps, 0.16, False)
-
-
-def controlled_batch(
-    params: RobotParams, n: int, seconds: float
-) -> tuple[float, float, Simulator]:
-    """Run the control cycle for `seconds` of sim time; returns (wall s, step-only s, sim)."""
+def grid(n):
     side = round(n**0.5)
-    torque_grid = np.linspace(0.1, 0.3, side)
-    limit_grid = np.linspace(0.04, 0.07, side)
-    torque_set = np.resize(np.repeat(torque_grid, side), n)
-    limit = np.resize(np.tile(limit_grid, side), n)
-    sim = Simulator(params, n=n)
-    gain, hold_off = params.impulse_gain, 0.1
-    brake_time = np.full(n, -np.inf)
-    braking = np.zeros(n, dtype=bool)
-    torque = torque_set.copy()
+    torque = np.resize(np.repeat(np.linspace(0.1, 0.3, side), side), n)
+    limit = np.resize(np.tile(np.linspace(0.04, 0.07, side), side), n)
+    return torque, limit
+
+
+def msi_run(params, torque, limit, seconds):
+    """Compiled chunk from rest with the MSI cycle; returns the Simulator."""
+    sim = Simulator(params, torque.size)
     steps = round(seconds / params.dt)
-    step_only = 0.0
+    cap = int(seconds / 0.1) + 2
+    events = np.zeros((torque.size, cap, 3))
+    counts = np.zeros(torque.size, dtype=np.int64)
+    compiled.msi_chunk(
+        sim._state,
+        sim._pp,
+        torque,
+        limit,
+        params.impulse_gain,
+        0.1,
+        0.05,
+        steps,
+        0,
+        events,
+        counts,
+    )
+    return sim
+
+
+def bench_single_numpy(params, steps=20000):
+    sim = Simulator(params, 1, backend='numpy')
+    for _ in range(2000):
+        sim.step(TORQUE, False)
+    return best_of(lambda: [sim.step(TORQUE, False) for _ in range(steps)]) / steps
+
+
+def bench_single_compiled(params, steps):
+    sim = Simulator(params, 1)
+    sim.run(2000, TORQUE, False)
+    return best_of(lambda: sim.run(steps, TORQUE, False)) / steps
+
+
+def bench_single_msi(params, seconds):
+    torque, limit = np.array([0.3]), np.array([0.05])
+    msi_run(params, torque, limit, 0.01)
+    steps = round(seconds / params.dt)
+    return best_of(lambda: msi_run(params, torque, limit, seconds)) / steps
+
+
+def bench_batch_compiled(params, n, seconds, threads):
+    torque, limit = grid(n)
+    chunks = np.array_split(np.arange(n), max(threads, 1) * 8)
+    msi_run(params, torque[:2], limit[:2], 0.01)
+
+    def run():
+        if threads == 1:
+            return msi_run(params, torque, limit, seconds)
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(lambda c: msi_run(params, torque[c], limit[c], seconds), chunks))
+
+    c0 = time.process_time()
+    wall = best_of(run, repeats=2)
+    cpu = (time.process_time() - c0) / 2
+    return n * round(seconds / params.dt) / wall, wall, cpu
+
+
+def bench_batch_numpy(params, n, seconds):
+    from robbit_control.msi import MsiCycle, MsiParams
+
+    torque, limit = grid(n)
+    sim = Simulator(params, n, backend='numpy')
+    cycle = MsiCycle(
+        MsiParams(torque=torque, impulse_limit=limit, impulse_gain=params.impulse_gain), n
+    )
+    steps = round(seconds / params.dt)
     t0 = time.perf_counter()
     for _ in range(steps):
-        t = sim.t
-        trigger = ~braking & (gain * sim.omega_rel >= limit)
-        brake_time[trigger] = t
-        braking = (t - brake_time) < hold_off
-        np.multiply(torque_set, ~braking, out=torque)
-        s0 = time.perf_counter()
-        sim.step(torque, braking)
-        step_only += time.perf_counter() - s0
-    return time.perf_counter() - t0, step_only, sim
+        out = cycle.update(sim.t, sim.u[:, 3])
+        sim.step(out.torque, out.brake)
+    return n * steps / (time.perf_counter() - t0)
 
 
-def profile_single(params: RobotParams, steps: int) -> str:
-    sim = Simulator(params, n=1)
-    prof = cProfile.Profile()
-    prof.enable()
-    for _ in range(steps):
-        sim.step(0.16, False)
-    prof.disable()
-    out = io.StringIO()
-    pstats.Stats(prof, stream=out).sort_stats('tottime').print_stats(12)
-    return out.getvalue()
+def bench_mujoco(steps, batch=64, batch_steps=20000):
+    """(Python mj_step steps/s, rollout-of-1 steps/s, rollout-of-64 run·steps/s) or None."""
+    try:
+        import mujoco
+        from mujoco import rollout
+    except ImportError:
+        return None
+    model = mujoco.MjModel.from_xml_path(str(MJCF))
+    data = mujoco.MjData(model)
+    data.ctrl[0] = TORQUE
+    for _ in range(2000):
+        mujoco.mj_step(model, data)
+    n_py = min(steps, 200000)
+
+    def python_loop():
+        for _ in range(n_py):
+            mujoco.mj_step(model, data)
+
+    py = n_py / best_of(python_loop)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.zeros(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, state, spec)
+    n_c = min(steps, 200000)
+    control = np.full((1, n_c, 1), TORQUE)
+    out = np.zeros((1, n_c, state.size))
+    c_loop = n_c / best_of(lambda: rollout.rollout(model, data, state[None], control, state=out))
+    datas = [mujoco.MjData(model) for _ in range(2)]
+    init = np.repeat(state[None], batch, axis=0)
+    control_b = np.full((batch, batch_steps, 1), TORQUE)
+    out_b = np.zeros((batch, batch_steps, state.size))
+    wall = best_of(
+        lambda: rollout.rollout(model, datas, init, control_b, state=out_b),
+        repeats=2,
+    )
+    return py, c_loop, batch * batch_steps / wall
+
+
+START_SNIPPET = """
+import time
+t0 = time.perf_counter()
+import numpy as np
+from robbit_sim.physics import RobotParams
+from robbit_sim.hardware import build_hardware
+from robbit_sim.sim_params import SIM_SPECS, defaults
+from robbit_analysis.sweep import simulate_chunk
+hw = build_hardware(defaults(SIM_SPECS))
+hw.advance()
+simulate_chunk(np.array([0.2]), np.array([0.05]), 0.01, 0.005)
+from robbit_sim.physics import Simulator
+Simulator(RobotParams(), 1).step(0.1, False)
+print(time.perf_counter() - t0)
+"""
+
+
+def bench_start(cache_dir):
+    """Seconds from interpreter start to the first compiled period + sweep chunk + step."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
+    t0 = time.perf_counter()
+    out = subprocess.run(
+        [sys.executable, '-c', START_SNIPPET], env=env, capture_output=True, text=True, check=True
+    )
+    return time.perf_counter() - t0, float(out.stdout.split()[-1])
+
+
+def load_note():
+    try:
+        one, five, fifteen = os.getloadavg()
+        return f'load average {one:.2f} {five:.2f} {fifteen:.2f}'
+    except OSError:
+        return ''
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--n', type=int, default=900, help='batch size')
     parser.add_argument('--sim-time', type=float, default=20.0, help='batch sim time [s]')
-    parser.add_argument(
-        '--measure-time', type=float, default=2.0, help='sim time actually run [s] (projection)'
-    )
-    parser.add_argument('--single-steps', type=int, default=20000)
-    parser.add_argument('--profile', action='store_true', help='cProfile the one-robot step')
+    parser.add_argument('--numpy-time', type=float, default=0.5, help='numpy batch sim time [s]')
+    parser.add_argument('--single-steps', type=int, default=5_000_000)
+    parser.add_argument('--no-mujoco', action='store_true')
+    parser.add_argument('--no-start', action='store_true', help='skip the process-start figures')
     args = parser.parse_args()
     params = RobotParams()
+    print(f'bench_physics ({load_note()}, {os.cpu_count()} cores)')
 
-    ref1 = reference_op_time(1)
-    step1 = bench_single(params, args.single_steps)
-    print('one robot')
-    print(f'  step            {step1 * 1e6:8.2f} us  -> {1 / step1 / 1e3:8.1f} k steps/s')
-    print(f'  reference op    {ref1 * 1e6:8.2f} us  (np.add on length 1)')
-    print(f'  ratio           {step1 / ref1:8.1f} reference ops per step')
-    print(
-        f'  target          {TARGET_SINGLE / 1e3:8.0f} k steps/s: '
-        f'{1 / step1 / TARGET_SINGLE:.3f} of target'
-    )
+    if not args.no_start:
+        with tempfile.TemporaryDirectory() as cache:
+            cold = bench_start(cache)
+            warm = bench_start(cache)
+        print('process start to first compiled period + sweep chunk + step (fresh interpreter)')
+        print(f'  cold (empty numba cache, compiles)  {cold[0]:6.2f} s wall ({cold[1]:.2f} s in)')
+        print(f'  warm (cache filled)                 {warm[0]:6.2f} s wall ({warm[1]:.2f} s in)')
+
+    ref1 = bench_single_numpy(params)
+    one = bench_single_compiled(params, args.single_steps)
+    one_msi = bench_single_msi(params, args.single_steps * params.dt)
+    mj = None if args.no_mujoco else bench_mujoco(args.single_steps)
+    print('one robot, steps/s')
+    print(f'  numpy Simulator.step (reference)      {1 / ref1 / 1e3:10.1f} k')
+    print(f'  compiled Simulator.run, torque held   {1 / one / 1e6:10.2f} M  (target >= 20 M)')
+    print(f'  compiled chunk with the MSI cycle     {1 / one_msi / 1e6:10.2f} M')
+    print(f'  ratio compiled / numpy                {ref1 / one:10.0f} x')
+    if mj:
+        py, c_loop, _ = mj
+        print(f'  MuJoCo mj_step from Python            {py / 1e3:10.1f} k')
+        print(f'  MuJoCo C loop (rollout of 1)          {c_loop / 1e3:10.1f} k')
+        ratio = 1 / one / c_loop
+        print(f'  ratio compiled / MuJoCo C loop        {ratio:10.1f} x  (target >= 60)')
+        print(f'  ratio compiled MSI / MuJoCo C loop    {1 / one_msi / c_loop:10.1f} x')
 
     n = args.n
-    refn = reference_op_time(n)
-    measured = min(args.measure_time, args.sim_time)
-    wall, step_only, sim = controlled_batch(params, n, measured)
-    steps = round(measured / params.dt)
-    rate = n * steps / wall
-    rate_step = n * steps / step_only
-    projected = ' (projected)' if measured < args.sim_time else ''
-    print(f'batch of {n}, control cycle per robot, {measured:g} s of sim time measured')
+    steps = round(args.sim_time / params.dt)
+    rate1, wall1, cpu1 = bench_batch_compiled(params, n, args.sim_time, 1)
+    rate2, wall2, cpu2 = bench_batch_compiled(params, n, args.sim_time, 2)
+    rate_np = bench_batch_numpy(params, n, args.numpy_time)
+    print(f'batch of {n} with the MSI cycle, {args.sim_time:g} s of sim time, run*steps/s')
+    work = n * steps
     print(
-        f'  step + control  {wall / steps * 1e6:8.1f} us/step -> {rate / 1e6:6.2f} M run*steps/s'
+        f'  compiled, 1 thread                    {rate1 / 1e6:10.2f} M  ({wall1:.2f} s wall, '
+        f'{work / cpu1 / 1e6:.1f} M per CPU s)'
     )
     print(
-        f'  step only       {step_only / steps * 1e6:8.1f} us/step -> '
-        f'{rate_step / 1e6:6.2f} M run*steps/s'
+        f'  compiled, 2 threads                   {rate2 / 1e6:10.2f} M  ({wall2:.2f} s wall, '
+        f'{cpu2 / wall2:.2f} cores busy; target >= 50 M)'
     )
-    print(f'  reference op    {refn * 1e6:8.2f} us  (np.add on length {n})')
-    print(f'  ratio           {step_only / steps / refn:8.1f} reference ops per step')
     print(
-        f'  {args.sim_time:g} s of sim time for {n} robots: '
-        f'{wall * args.sim_time / measured:.1f} s wall{projected}'
+        f'  numpy reference ({args.numpy_time:g} s measured)       {rate_np / 1e6:10.2f} M  '
+        f'({n * steps / rate_np:.1f} s wall projected)'
     )
-    print(f'  target          {TARGET_BATCH / 1e6:8.0f} M run*steps/s: {rate / TARGET_BATCH:.2f}')
-    info = sim.last
+    print(f'  ratio compiled 2 threads / numpy      {rate2 / rate_np:10.1f} x')
+    if mj:
+        print(f'  MuJoCo rollout of 64 (2 threads)      {mj[2] / 1e6:10.3f} M')
+        print(f'  ratio compiled 2 threads / MuJoCo 64  {rate2 / mj[2]:10.0f} x')
+    sim = msi_run(params, *grid(n), 2.0)
     print(
-        f'  at the end: {info.in_contact.mean():.0%} of robots in contact, '
-        f'mean x {sim.q[:, 0].mean():.2f} m, solver fallbacks {sim.solver_fallbacks}'
+        f'  check: 2 s from rest, mean x {sim.q[:, 0].mean():.3f} m, '
+        f'solver fallbacks {sim.solver_fallbacks}'
     )
-    if args.profile:
-        print(profile_single(params, args.single_steps))
+    print(f'({load_note()})')
 
 
 if __name__ == '__main__':
