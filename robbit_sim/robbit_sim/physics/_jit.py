@@ -24,9 +24,18 @@ def user_cache_dir() -> Path:
 
 
 def _writable(directory: Path) -> bool:
+    """Can a file be created in directory/__pycache__? (Tried, not os.access: root passes
+    os.access on a read-only mount.)"""
+    import tempfile
+
     cache = directory / '__pycache__'
-    target = cache if cache.is_dir() else directory
-    return os.access(target, os.W_OK | os.X_OK)
+    try:
+        cache.mkdir(exist_ok=True)
+        with tempfile.TemporaryFile(dir=cache):
+            pass
+    except OSError:
+        return False
+    return True
 
 
 def configure(package_dir: str | os.PathLike) -> str | None:
