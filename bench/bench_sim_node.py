@@ -1,15 +1,16 @@
 """Benchmark of sim_node in max pacing with every publisher on: real-time factor and its budget.
 
-Prints figures, asserts nothing (target: real-time factor >= 5).
+Prints figures, asserts nothing (target: real-time factor >= 10, issue 11).
 
 1. The node as its own process (`sim_node`, pacing max), with a subscriber process on /clock,
    hw/motor/feedback and sim/state (so every publisher really sends) and a constant motor
    current (the robot rolls, the contact is active). The real-time factor is sim time over
    wall time, from the /clock stamps the subscriber receives.
 2. The per-period budget, each part timed alone in this process (no profiler overhead):
-   physics steps, device models, state read-out, message filling + publishing, taking
-   commands, an executor pass. The physics-only figure is the ceiling any node could reach
-   with this physics core.
+   the compiled period (physics steps with the device models, one numba call), the state
+   read-out, message filling + publishing, taking commands, an executor pass; the numpy
+   reference period for comparison. The compute figure is the ceiling any node could reach
+   with this core; the rest is ROS.
 3. A cProfile of the node's loop in this process, grouped by part (profiler overhead inflates
    Python-heavy parts; the shares are what matters).
 
@@ -135,26 +136,31 @@ def per_call(fn, n: int) -> float:
 
 def budget(node, executor) -> list[tuple[str, float]]:
     """Microseconds per control period for each part, timed alone."""
+    from robbit_sim.hardware import build_hardware
+
     hw = node.hw
-    sim, epos2, servo = hw.sim, hw.epos2, hw.servo
-    steps, h = hw.steps_per_period, hw.params.dt
     hw.command_current(1500)
     for _ in range(300):
         hw.advance()  # rolling, in contact
-    q, u = sim.q[0], sim.u[0]
+    reference = build_hardware(node._values, backend='numpy')
+    reference.command_current(1500)
+    for _ in range(300):
+        reference.advance()
     parts = [
-        ('physics: Simulator.step x5', steps * per_call(lambda: sim.step(0.19, False), 3000)),
         (
-            'devices: EPOS2 + servo update x5',
-            steps * per_call(lambda: (epos2.update(h, q[3], u[3]), servo.update(h)), 3000),
+            f'compute: SimulatedHardware.advance ({hw.steps_per_period} physics steps + EPOS2 '
+            f'+ servo, one {hw.backend} call)',
+            per_call(hw.advance, 20000),
         ),
         (
-            'state read-out: sim.q/sim.u x5 + energy',
-            steps * per_call(lambda: (sim.q, sim.u), 3000) + per_call(sim.energy, 3000),
+            'compute: state() + feedback() read-out',
+            per_call(lambda: (hw.state(), hw.feedback()), 20000),
+        ),
+        (
+            '  (the numpy reference period, backend numpy, for comparison)',
+            per_call(reference.advance, 300),
         ),
     ]
-    whole = per_call(hw.advance, 1000)
-    parts.append(('  = SimulatedHardware.advance (measured whole)', whole))
     parts.append(
         (
             'publish: /clock + feedback + sim/state (fill + send)',
@@ -179,8 +185,7 @@ def budget(node, executor) -> list[tuple[str, float]]:
 
 
 GROUPS = (
-    ('physics', ('physics/',)),
-    ('devices', ('devices.py',)),
+    ('physics + devices (compiled period)', ('physics/', 'devices.py', 'hardware.py')),
     ('rclpy publish', ('publisher.py', "method 'publish'", 'pybind11.publish')),
     (
         'rclpy executor / take',
@@ -251,8 +256,8 @@ def main() -> None:
     )
     print(
         f'1. separate process: {result["span"]:.2f} s sim in {result["wall"]:.2f} s wall -> '
-        f'real-time factor {rtf:.2f} (target >= 5: '
-        + ('met' if rtf >= 5 else f'missed by a factor {5 / rtf:.2f}')
+        f'real-time factor {rtf:.2f} (target >= 10: '
+        + ('met' if rtf >= 10 else f'missed by a factor {10 / rtf:.2f}')
         + ')'
     )
     print(
@@ -292,10 +297,10 @@ def main() -> None:
         f'   {per_period:8.1f}  sum (executor pass amortised over 10 periods) -> '
         f'RTF ceiling {1000.0 / per_period:.2f}'
     )
-    physics = parts[0][1]
+    compute = parts[0][1] + parts[1][1]
     print(
-        f'   physics alone: {physics:.0f} us/period -> RTF ceiling {1000.0 / physics:.2f}; '
-        f'RTF 5 needs <= 200 us per period for everything'
+        f'   compute alone (period + read-out): {compute:.1f} us/period -> RTF ceiling '
+        f'{1000.0 / compute:.0f}; RTF 10 needs <= 100 us per period for everything'
     )
     profile(node, executor, args.profile_time)
     node.destroy_node()
