@@ -14,6 +14,8 @@ EXECUTABLES = {
     'analyze': 'robbit_analysis.analyze:main',
     'replay': 'robbit_analysis.replay:main',
     'gait_metrics': 'robbit_analysis.gait_metrics:main',
+    'view': 'robbit_analysis.view:main',
+    'animate': 'robbit_analysis.animate:main',
 }
 
 setup(

@@ -1,4 +1,4 @@
-"""``replay BAG [--rate R] [--topics T ...] [--loop] [--wait-for T ...]``: play a bag back.
+"""``replay BAG [--rate R] [--topics T ...] [--loop] [--wait-for T ...] [--view]``: play a bag.
 
 Publishes every recorded topic (or the chosen ones) as serialized CDR, with the QoS recorded in
 the channel's ``offered_qos_profiles`` (reliable / transient local only when every recorded
@@ -6,7 +6,9 @@ publisher offered it), in log-time order with the original spacing divided by ``
 ``/clock`` from the log times (the recorded /clock is not replayed: the generated one replaces
 it, as ``ros2 bag play --clock`` does). Consumers run with ``use_sim_time:=true``.
 ``--wait-for`` holds the start until each named topic has a subscriber (e.g. gait_metrics),
-so nothing is published into the void.
+so nothing is published into the void. ``--view`` also starts the live Foxglove view
+(robbit_analysis.view, ``--view-port``, default 8765) on the replayed topics, waits until it
+has subscribed, and stops it after the playback.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
+import subprocess
 import sys
 import time
 
@@ -157,9 +161,15 @@ def main(argv=None) -> int:
         metavar='TOPIC',
         help='start once each of these topics has a subscriber',
     )
+    parser.add_argument(
+        '--view', action='store_true', help='serve the Foxglove view of the replay (docs/view.md)'
+    )
+    parser.add_argument('--view-port', type=int, default=8765, metavar='PORT')
     args = parser.parse_args(cli)
     if not args.rate > 0:
         parser.error('--rate must be > 0')
+    if not 0 <= args.view_port <= 65535:
+        parser.error('--view-port must be in 0..65535')
     try:
         check_bag(args.bag)
     except BagError as error:
@@ -168,10 +178,15 @@ def main(argv=None) -> int:
     rclpy.init(args=['replay', *argv])
     node = rclpy.create_node('replay')
     status = 0
+    view = None
     try:
         player = Player(node, args.bag, args.topics, args.rate)
-        if args.wait_for and not player.wait_for_subscribers(args.wait_for):
-            node.get_logger().warning(f'no subscriber on {args.wait_for}; playing anyway')
+        wait_for = list(args.wait_for)
+        if args.view:
+            view = start_view(args.bag, args.view_port, node.get_namespace())
+            wait_for.append('sim/state')
+        if wait_for and not player.wait_for_subscribers(wait_for):
+            node.get_logger().warning(f'no subscriber on {wait_for}; playing anyway')
         while True:
             player.play_once()
             if not args.loop:
@@ -184,9 +199,39 @@ def main(argv=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if view is not None:
+            view.send_signal(signal.SIGINT)
+            try:
+                view.wait(10)
+            except subprocess.TimeoutExpired:
+                view.kill()
+                view.wait(5)
         node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def start_view(bag, port: int, namespace: str = '/'):
+    """The view process for a replay, drawing the disc of the bag's run parameters."""
+    from ament_index_python.packages import get_package_prefix
+
+    from robbit_analysis.bag import read_bag
+    from robbit_analysis.scene import Geometry
+
+    geometry = Geometry.from_run_parameters(read_bag(bag, topics=[]).parameters)
+    executable = os.path.join(
+        get_package_prefix('robbit_analysis'), 'lib', 'robbit_analysis', 'view'
+    )
+    # The replayed topics keep their recorded names (/robbit/...): the view lives there too.
+    ns = '/robbit' if namespace in ('', '/') else namespace
+    cmd = [
+        executable,
+        '--ros-args', '-r', f'__ns:={ns}',
+        '-p', f'port:={int(port)}',
+        '-p', f'radius:={geometry.radius}',
+        '-p', f'eccentricity:={geometry.eccentricity}',
+    ]  # fmt: skip
+    return subprocess.Popen(cmd, start_new_session=True)
 
 
 if __name__ == '__main__':

@@ -28,7 +28,12 @@ RECORDED_TOPICS = (
     'brake/command',
     'brake/events',
     'mocap/pose',
+    'gait/metrics',
 )
+
+# The live Foxglove view (robbit_analysis.view, `stack --view`): what it takes from the graph.
+# It runs on the wall clock (no /clock subscription) and polls the high-rate streams.
+VIEW_TOPICS = ('sim/state', 'motor/state', 'mocap/pose', 'brake/events', 'gait/metrics')
 
 
 @dataclass(frozen=True)
@@ -44,8 +49,15 @@ class NodeSpec:
     parameters: tuple[tuple[str, object], ...] = ()  # per-run overrides on top of the YAML
 
 
-def sim_graph(record: bool = True, hardware: str = 'sim', ports: dict | None = None):
+def sim_graph(
+    record: bool = True,
+    hardware: str = 'sim',
+    ports: dict | None = None,
+    view_port: int | None = None,
+):
     """The nodes of a simulated run, in start order (the sim, the clock source, last).
+
+    view_port: also start the live Foxglove view serving on that port (None: no view).
 
     hardware: 'sim' — drivers and sim talk over the hw/* topics; 'emulated' — the drivers use
     their serial transports against device emulators on pseudo-terminals, which bridge to the
@@ -121,6 +133,27 @@ def sim_graph(record: bool = True, hardware: str = 'sim', ports: dict | None = N
     nodes.append(
         NodeSpec('mocap_node', 'robbit_sim', 'mocap_node', ('mocap/pose',), ('sim/state',))
     )
+    nodes.append(
+        NodeSpec(
+            'gait_metrics',
+            'robbit_analysis',
+            'gait_metrics',
+            ('gait/metrics',),
+            ('sim/state', 'mocap/pose', 'brake/events'),
+        )
+    )
+    if view_port is not None:
+        nodes.append(
+            NodeSpec(
+                'view',
+                'robbit_analysis',
+                'view',
+                (),
+                VIEW_TOPICS,
+                use_sim_time=False,
+                parameters=(('port', int(view_port)),),
+            )
+        )
     subscribes = ('hw/motor/command', 'hw/servo/command')
     # emulated: the Arduino emulator already holds a new pulse width to the next 20 ms servo
     # frame (wall clock) before it reaches hw/servo/command; the sim must not add a second one.

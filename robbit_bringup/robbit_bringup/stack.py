@@ -274,6 +274,14 @@ def parse_args(argv):
     parser.add_argument('--summary-json', type=pathlib.Path, help='also write the summary here')
     parser.add_argument('--verbose', action='store_true', help="echo every node's output")
     parser.add_argument(
+        '--view',
+        action='store_true',
+        help='serve the live Foxglove view on ws://127.0.0.1:PORT (docs/view.md)',
+    )
+    parser.add_argument(
+        '--view-port', type=int, default=8765, metavar='PORT', help='port of --view (8765)'
+    )
+    parser.add_argument(
         '-p',
         '--param',
         action='append',
@@ -291,6 +299,8 @@ def parse_args(argv):
             '--pacing lockstep does not apply to --hardware emulated: the serial drivers cycle '
             'at their own rate on the wall clock; use realtime'
         )
+    if not 0 <= args.view_port <= 65535:
+        parser.error('--view-port must be in 0..65535')
     if args.hardware == 'real':
         parser.error(
             '--hardware real runs the drivers against the robot, not the sim: see '
@@ -322,8 +332,17 @@ def run(args) -> int:
     ports = {}
     if args.hardware == 'emulated':
         ports = {'epos2': str(log_dir / 'epos2.pty'), 'servo': str(log_dir / 'servo.pty')}
-    nodes = graph.sim_graph(record=bag is not None, hardware=args.hardware, ports=ports)
+    nodes = graph.sim_graph(
+        record=bag is not None,
+        hardware=args.hardware,
+        ports=ports,
+        view_port=args.view_port if args.view else None,
+    )
     overrides = parse_overrides(args.param)
+    if args.view:
+        from robbit_analysis.scene import geometry_overrides
+
+        overrides.setdefault('view', [])[:0] = geometry_overrides(config)
     unknown = set(overrides) - {n.name for n in nodes}
     if unknown:
         raise StackError(f'-p names unknown node(s): {", ".join(sorted(unknown))}')
