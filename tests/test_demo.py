@@ -52,3 +52,7 @@ def test_demo_records_analyses_and_the_bag_opens_in_rosbags_and_mcap_ros2(tmp_pa
     assert entry['cube_impulse_per_distance'] > 0
     assert (report_dir / 'report.csv').is_file()
     assert len(list(report_dir.glob('*.png'))) == 3
+    from PIL import Image
+
+    with Image.open(report_dir / 'demo.gif') as gif:
+        assert gif.n_frames == 4 * 15  # the whole 4 s run (shorter than --gif-seconds), 15 fps

@@ -8,8 +8,8 @@ What a viewer gets (log times and the server time are the run's sim time):
 
 - ``/robbit/view/scene`` (foxglove.SceneUpdate) at ``rate`` Hz of wall time: ground, the disc
   in the world frame with its CoM marked, the flywheel with a spoke at its angle relative to
-  the body, the disc coloured while the brake locks, the CoM trail of the last ``trail``
-  seconds, the mocap pose as a second, translucent disc; ``/robbit/view/tf``
+  the body, the disc red while the brake is engaged (brake/command), the CoM trail of the
+  last ``trail`` seconds, the mocap pose as a second, translucent disc; ``/robbit/view/tf``
   (foxglove.FrameTransform world → robbit_body, at the disc centre);
 - JSON plot channels named like the recorded ROS topics, so one layout plots a bag and the
   live view alike: ``/robbit/sim/state`` (x, y, phi, flywheel_velocity = ω_rel, ...),
@@ -59,7 +59,7 @@ from rclpy.qos import (
 
 from robbit_analysis import scene
 from robbit_analysis.metrics import planar_from_pose
-from robbit_msgs.msg import BrakeEvent, GaitMetrics, MotorState, RobotState
+from robbit_msgs.msg import BrakeCommand, BrakeEvent, GaitMetrics, MotorState, RobotState
 
 DEFAULT_PORT = 8765
 CONTROLLER = 'brake_trigger'
@@ -102,8 +102,10 @@ class LatestSample:
         reliability=QoSReliabilityPolicy.BEST_EFFORT,
     )
 
-    def __init__(self, node, msg_type, topic):
-        self.subscription = node.create_subscription(msg_type, topic, _never_called, self.QOS)
+    def __init__(self, node, msg_type, topic, qos=None):
+        self.subscription = node.create_subscription(
+            msg_type, topic, _never_called, qos or self.QOS
+        )
         self.last = None
         self.taken = 0
 
@@ -157,11 +159,14 @@ def _point(x, y, z):
     return Point3(x=float(x), y=float(y), z=float(z))
 
 
-def build_scene(geometry: scene.Geometry, state, t_ns: int, trail=(), mocap=None):
+def build_scene(
+    geometry: scene.Geometry, state, t_ns: int, trail=(), mocap=None, braked: bool = False
+):
     """foxglove.SceneUpdate of one frame.
 
     state: anything with x, y, phi, flywheel_angle, brake_locked (RobotState); trail: CoM
-    points (x, y) [m]; mocap: (x, y, φ) of the mocap pose or None. Frame `world`, z up.
+    points (x, y) [m]; mocap: (x, y, φ) of the mocap pose or None; braked: the brake is
+    engaged (the disc is drawn red, as it is while state.brake_locked). Frame `world`, z up.
     """
     from foxglove.messages import (
         CubePrimitive,
@@ -187,6 +192,7 @@ def build_scene(geometry: scene.Geometry, state, t_ns: int, trail=(), mocap=None
     ticks = []
     for k in range(-30, 31):
         tx = ground_x + 0.1 * k
+        tx = round(tx, 6)
         ticks += [_point(tx, front, 0.0), _point(tx, front, -0.03 if k % 10 else -0.06)]
     ground = SceneEntity(
         timestamp=ts,
@@ -212,7 +218,7 @@ def build_scene(geometry: scene.Geometry, state, t_ns: int, trail=(), mocap=None
 
     (fx, fy), (tx, ty) = scene.flywheel_spoke(geometry, x, y, phi, float(state.flywheel_angle))
     mx, my = scene.body_marker(geometry, x, y, phi)
-    braked = bool(state.brake_locked)
+    braked = braked or bool(state.brake_locked)
     body = SceneEntity(
         timestamp=ts,
         frame_id=WORLD,
@@ -424,6 +430,15 @@ class ViewNode:
         self.state = LatestSample(self.sampler, RobotState, 'sim/state')
         self.motor = LatestSample(self.sampler, MotorState, 'motor/state')
         self.mocap = LatestSample(self.sampler, PoseStamped, 'mocap/pose')
+        # Brake commands come only on a change (two per hop): reliable, so no edge is lost;
+        # the newest says whether the brake is engaged. The sim's brake_locked is true only
+        # for the instant the flywheel locks, too short to see.
+        self.brake = LatestSample(
+            self.sampler,
+            BrakeCommand,
+            'brake/command',
+            QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE),
+        )
 
         self._lock = threading.Lock()
         self.brakes: deque = deque()  # (stamp ns, BrakeEvent) not yet sent
@@ -590,6 +605,7 @@ class ViewNode:
         state = self.state.take()
         motor = self.motor.take()
         self.mocap.take()  # keeps self.mocap.last current
+        self.brake.take()
         while self.brakes:
             event = self.brakes.popleft()
             if self.channels:
@@ -628,6 +644,7 @@ class ViewNode:
                     t_ns,
                     [(px, py) for _, px, py in self.trail],
                     mocap,
+                    braked=self.brake_engaged(t_ns),
                 )
                 self.channels['scene'].log(update, log_time=t_ns)
             if self.watched('tf'):
@@ -641,6 +658,11 @@ class ViewNode:
         self.frames += 1
         self.build_seconds += time.perf_counter() - started
         return True
+
+    def brake_engaged(self, t_ns: int) -> bool:
+        """The newest brake command engages the brake (and was given by sim time t_ns)."""
+        last = self.brake.last
+        return bool(last is not None and last.engage and stamp_ns(last.header.stamp) <= t_ns)
 
     def _transform(self, state, t_ns):
         from foxglove.messages import FrameTransform, Quaternion, Vector3

@@ -2,7 +2,8 @@
 
 Runs the stack for --duration seconds of sim time in realtime pacing, recording
 runs/<name>.mcap, then analyses the bag into reports/<name>/ (report.json, report.csv and the
-plots) and says where everything is.
+plots), animates the last --gif-seconds of it into reports/<name>/demo.gif (robbit-animate)
+and says where everything is.
 """
 
 from __future__ import annotations
@@ -22,6 +23,9 @@ def main(argv=None):
     parser.add_argument('--runs-dir', type=pathlib.Path, default=pathlib.Path('runs'))
     parser.add_argument('--reports-dir', type=pathlib.Path, default=pathlib.Path('reports'))
     parser.add_argument('--pacing', default='realtime', choices=('realtime', 'max', 'lockstep'))
+    parser.add_argument(
+        '--gif-seconds', type=float, default=8.0, help='sim time in demo.gif (0: no GIF) [s]'
+    )
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
 
     bag = args.runs_dir / f'{args.name}.mcap'
@@ -49,9 +53,24 @@ def main(argv=None):
     if result.returncode != 0:
         print(f'demo: analysis of {bag} failed (exit code {result.returncode})')
         return result.returncode
+    gif = None
+    if args.gif_seconds > 0:
+        gif = out / 'demo.gif'
+        animate = stack.resolve_executable('robbit_analysis', 'animate')
+        start = max(0.0, args.duration - args.gif_seconds)
+        cmd = [
+            str(animate), str(bag), '--out', str(gif),
+            '--start', str(start), '--end', str(args.duration), '--fps', '15',
+        ]  # fmt: skip
+        result = subprocess.run(cmd, check=False)
+        if result.returncode != 0:
+            print(f'demo: animation of {bag} failed (exit code {result.returncode})')
+            return result.returncode
     print(f'demo: bag    {bag}')
     print(f'demo: report {out / "report.json"} (and report.csv)')
     print(f'demo: plots  {", ".join(str(p) for p in sorted(out.glob("*.png")))}')
+    if gif is not None:
+        print(f'demo: replay {gif}')
     return 0
 
 

@@ -33,7 +33,14 @@ RECORDED_TOPICS = (
 
 # The live Foxglove view (robbit_analysis.view, `stack --view`): what it takes from the graph.
 # It runs on the wall clock (no /clock subscription) and polls the high-rate streams.
-VIEW_TOPICS = ('sim/state', 'motor/state', 'mocap/pose', 'brake/events', 'gait/metrics')
+VIEW_TOPICS = (
+    'sim/state',
+    'motor/state',
+    'mocap/pose',
+    'brake/command',
+    'brake/events',
+    'gait/metrics',
+)
 
 
 @dataclass(frozen=True)
