@@ -22,7 +22,7 @@ import sys
 
 import numpy as np
 
-from robbit_analysis.bag import BagError, Run, read_bag
+from robbit_analysis.bag import BagError, Run, read_bag, read_columns
 from robbit_analysis.metrics import (
     DEFAULT_WINDOW,
     CubeParams,
@@ -32,6 +32,19 @@ from robbit_analysis.metrics import (
 )
 
 TOPICS = ('sim/state', 'mocap/pose', 'brake/events', 'motor/state')
+# The fields the analysis reads (streamed as columns: memory grows with these, not the bag).
+FIELDS = {
+    'sim/state': ('x', 'y', 'phi', 'in_contact', 'flywheel_velocity'),
+    'mocap/pose': (
+        'pose.position.x',
+        'pose.position.z',
+        'pose.orientation.y',
+        'pose.orientation.w',
+    ),
+    'brake/events': ('impulse',),
+    'motor/state': ('torque_applied',),
+}
+LONG_RUN = 60.0  # [s] a longer run gets the rolling plot and a zoomed time series
 
 # report.csv columns, in order (the DESIGN §6 fields first).
 CSV_FIELDS = (
@@ -147,20 +160,57 @@ def figures_for(series: RunSeries, *, window=DEFAULT_WINDOW, t_end=None, cube=No
     )
 
 
-def analyze_bag(path, *, window=DEFAULT_WINDOW, salvage=False, t_end=None):
-    """(report entry, RunSeries, GaitFigures, CubeParams) of one bag."""
-    run = read_bag(path, TOPICS, salvage=salvage)
+def analyze_bag(path, *, window=DEFAULT_WINDOW, salvage=False, t_end=None, start=None, end=None):
+    """(report entry, RunSeries, GaitFigures, CubeParams) of one bag.
+
+    start/end [s of sim time] keep only that part of the bag (read through the chunk index);
+    the metrics window then ends at `end` (or t_end). A finished bag is streamed into
+    columns (bag.read_columns, bounded by the fields kept); a truncated one (salvage) is read
+    whole.
+    """
+    if salvage:
+        run = read_bag(path, TOPICS, salvage=True)
+    else:
+        run = read_columns(path, FIELDS, start=start, end=end)
     if run.topic('sim/state') is None and run.topic('mocap/pose') is None:
         raise BagError(f'{run.path}: no trajectory (neither mocap/pose nor sim/state)')
     if run.topic('sim/state') is None:  # a real robot's bag: ω_rel from the encoder
-        encoder = read_bag(path, ['encoder'], salvage=salvage).topic('encoder')
+        if salvage:
+            encoder = read_bag(path, ['encoder'], salvage=True).topic('encoder')
+        else:
+            encoder = read_columns(path, {'encoder': ('velocity',)}, start=start, end=end)
+            encoder = encoder.topic('encoder')
         if encoder is not None:
             run.topics[encoder.name] = encoder
     cube = CubeParams.from_run_parameters(run.parameters)
     series = run_series(run)
+    if salvage and (start is not None or end is not None):
+        series = window_series(series, start, end)
+    if t_end is None and end is not None:
+        t_end = end
     figures = figures_for(series, window=window, t_end=t_end, cube=cube)
     entry = report_entry(run, figures)
     return entry, series, figures, cube
+
+
+def window_series(series: RunSeries, start=None, end=None) -> RunSeries:
+    """The part of a series with start <= t <= end [s]."""
+    lo = -math.inf if start is None else start
+    hi = math.inf if end is None else end
+
+    def cut(t, *values):
+        if t is None:
+            return (None, *(None for _ in values))
+        sel = (t >= lo) & (t <= hi)
+        return (t[sel], *(v[sel] for v in values))
+
+    t, x, y, phi = cut(series.t, series.x, series.y, series.phi)
+    bt, bi = cut(series.brake_t, series.brake_impulse)
+    out = RunSeries(series.source, t, x, y, phi, bt, bi, run_start=series.run_start)
+    out.contact_t, out.in_contact = cut(series.contact_t, series.in_contact)
+    out.omega_t, out.omega = cut(series.omega_t, series.omega)
+    out.torque_t, out.torque = cut(series.torque_t, series.torque)
+    return out
 
 
 def report_entry(run: Run, figures: GaitFigures) -> dict:
@@ -248,15 +298,23 @@ def main(argv=None) -> int:
         '--salvage', action='store_true', help='read truncated bags (every complete message)'
     )
     parser.add_argument('--no-plots', action='store_true', help='only report.json/report.csv')
+    parser.add_argument('--start', type=float, help='analyse from this sim time [s]')
+    parser.add_argument('--end', type=float, help='analyse up to this sim time [s]')
     args = parser.parse_args(argv)
     if not args.window > 0:
         parser.error('--window must be > 0')
+    for name in ('start', 'end'):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            parser.error(f'--{name} must be a time >= 0 [s]')
+    if args.start is not None and args.end is not None and args.end <= args.start:
+        parser.error('--end must be after --start')
 
     entries, failures, plotted = [], [], []
     for bag in args.bags:
         try:
             entry, series, figures, cube = analyze_bag(
-                bag, window=args.window, salvage=args.salvage
+                bag, window=args.window, salvage=args.salvage, start=args.start, end=args.end
             )
         except BagError as error:
             failures.append(str(error))
@@ -276,7 +334,17 @@ def main(argv=None) -> int:
                 while name in names:
                     name += '_'
                 names.add(name)
-                plots.plot_timeseries(series, figures, args.out / f'{name}_timeseries.png', name)
+                span = series.t[-1] - series.t[0] if len(series.t) else 0.0
+                if span > LONG_RUN:  # 600 hops make a wall of lines: rolling figures + zoom
+                    plots.plot_rolling(series, args.out / f'{name}_rolling.png', name, args.window)
+                    zoom = plots.zoom_window(series)
+                    plots.plot_timeseries(
+                        series, figures, args.out / f'{name}_timeseries.png', name, zoom
+                    )
+                else:
+                    plots.plot_timeseries(
+                        series, figures, args.out / f'{name}_timeseries.png', name
+                    )
                 plots.plot_cycles(series, figures, args.out / f'{name}_cycles.png')
             plots.plot_speed_vs_impulse(
                 entries, args.out / 'speed_vs_impulse_per_distance.png', plotted[0][3]

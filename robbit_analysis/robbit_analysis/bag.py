@@ -495,3 +495,149 @@ def salvage_file(src, dst, *, compression: str = 'zstd') -> dict:
     report['messages'] = written
     report['truncated'] = not has_footer(src)
     return report
+
+
+# --- streaming columns (long bags) -------------------------------------------------------
+
+STREAM_BATCH = 4096  # messages of one topic converted to columns at a time
+
+
+class ColumnTopic:
+    """One topic read as numeric columns only (no message bytes kept): ``t`` [s],
+    ``stamp_ns``, ``log_time_ns`` and the asked-for fields via ``field(path)``, like TopicData.
+    """
+
+    def __init__(self, name: str, type_name: str, fields: tuple[str, ...]):
+        self.name, self.type, self.fields = name, type_name, fields
+        self._parts: dict[str, list[np.ndarray]] = {f: [] for f in (*fields, '_stamp', '_log')}
+        self.columns: dict[str, np.ndarray] = {}
+        self.stamp_ns = np.zeros(0, np.int64)
+        self.log_time_ns = np.zeros(0, np.int64)
+
+    def __len__(self) -> int:
+        return len(self.log_time_ns)
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.stamp_ns * 1e-9
+
+    def field(self, path: str, dtype=float) -> np.ndarray:
+        if path not in self.columns:
+            raise KeyError(f'{self.name}: field {path!r} was not read (have {self.fields})')
+        return self.columns[path].astype(dtype)
+
+    def add_batch(self, schema, batch: list) -> None:
+        """batch: [(log_time ns, raw CDR)] of this topic."""
+        raws = [r for _, r in batch]
+        log = np.fromiter((lt for lt, _ in batch), np.int64, len(batch))
+        columns = _batch_columns(self.type, schema, raws, (*self.fields, '_stamp'))
+        stamp = columns.pop('_stamp')
+        self._parts['_log'].append(log)
+        self._parts['_stamp'].append(log if stamp is None else stamp)
+        for name, values in columns.items():
+            self._parts[name].append(values)
+
+    def finish(self) -> ColumnTopic:
+        log = np.concatenate(self._parts.pop('_log')) if self._parts['_log'] else np.zeros(0)
+        order = np.argsort(log, kind='stable')
+        self.log_time_ns = log.astype(np.int64)[order]
+        stamps = self._parts.pop('_stamp')
+        self.stamp_ns = (np.concatenate(stamps) if stamps else np.zeros(0, np.int64))[order]
+        for name, parts in self._parts.items():
+            self.columns[name] = (np.concatenate(parts) if parts else np.zeros(0))[order]
+        self._parts = {}
+        return self
+
+
+def _batch_columns(type_name: str, schema, raws: list, fields) -> dict:
+    """{field: array} of a batch of CDR messages; '_stamp' is header.stamp [ns] or None."""
+    out: dict = {}
+    sizes = {len(r) for r in raws}
+    layout = None
+    if len(sizes) == 1 and schema.encoding == 'ros2msg':
+        layout = fixed_layout(type_name, schema.data.decode(), raws[0])
+    if layout is not None:
+        matrix = np.frombuffer(b''.join(raws), np.uint8).reshape(len(raws), sizes.pop())
+
+        def column(path):
+            offset, ftype = layout[path]
+            return np.ascontiguousarray(matrix[:, offset : offset + ftype.itemsize]).view(ftype)
+
+        for name in fields:
+            if name == '_stamp':
+                if 'header.stamp.sec' in layout:
+                    sec = column('header.stamp.sec').ravel().astype(np.int64)
+                    out[name] = sec * 1_000_000_000 + column('header.stamp.nanosec').ravel()
+                else:
+                    out[name] = None
+            elif name in layout:
+                out[name] = column(name).ravel().astype(float)
+            else:
+                raise BagError(f'{type_name} has no field {name!r}')
+        return out
+    decoder = DecoderFactory().decoder_for('cdr', schema)
+    messages = [decoder(r) for r in raws]
+    for name in fields:
+        if name == '_stamp':
+            stamps = [_stamp_ns(m) for m in messages]
+            out[name] = None if stamps[0] is None else np.array(stamps, np.int64)
+            continue
+        parts = name.split('.')
+
+        def get(msg, parts=parts):
+            for part in parts:
+                msg = getattr(msg, part)
+            return msg
+
+        out[name] = np.fromiter((float(get(m)) for m in messages), float, len(messages))
+    return out
+
+
+def read_columns(
+    path, wanted: dict[str, tuple[str, ...]], *, start: float | None = None, end=None
+) -> Run:
+    """Stream a finished bag into numeric columns: ``wanted`` maps topics (absolute or
+    relative tails) to the fields to keep; ``start``/``end`` [s of log time] pick a window
+    through the chunk index (chunks outside it are not read). Memory: the columns (8 bytes a
+    field a message) plus one chunk and one batch of messages, whatever the bag's length."""
+    path = _check(path)
+    if not has_footer(path):
+        raise BagError(
+            f'{path}: truncated (no MCAP footer); use --salvage to read every complete message'
+        )
+    try:
+        with open(path, 'rb') as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is None:
+                raise BagError(f'{path}: no summary section; use --salvage')
+            topics: dict[str, ColumnTopic] = {}
+            schemas = {}
+            for channel in summary.channels.values():
+                for key, fields in wanted.items():
+                    if _selected(channel.topic, [key]) and channel.schema_id in summary.schemas:
+                        schema = summary.schemas[channel.schema_id]
+                        topics[channel.topic] = ColumnTopic(channel.topic, schema.name, fields)
+                        schemas[channel.topic] = schema
+            batches = {name: [] for name in topics}
+            if topics:
+                kwargs = {}
+                if start is not None:
+                    kwargs['starting_at'] = max(0, int(start * 1e9))
+                if end is not None:
+                    kwargs['ending_at'] = max(0, int(end * 1e9))
+                for _schema, channel, message in reader.iter_messages(
+                    topics=list(topics), log_time_order=False, **kwargs
+                ):
+                    batch = batches[channel.topic]
+                    batch.append((message.log_time, message.data))
+                    if len(batch) >= STREAM_BATCH:
+                        topics[channel.topic].add_batch(schemas[channel.topic], batch)
+                        batch.clear()
+                for name, batch in batches.items():
+                    if batch:
+                        topics[name].add_batch(schemas[name], batch)
+            metadata = {r.name: dict(r.metadata) for r in reader.iter_metadata()}
+    except McapError as error:
+        raise BagError(f'{path}: unreadable MCAP ({error}); try --salvage') from error
+    return Run(path, {n: t.finish() for n, t in topics.items()}, metadata)
