@@ -5,6 +5,8 @@ A thin mirror of `ros2 run robbit_bringup stack` (which is what runs on hosts wi
 parameter file, the same namespace and use_sim_time. Arguments:
   config:=PATH  pacing:=realtime|max|lockstep  realtime_factor:=F  record:=true|false
   bag:=PATH (default runs/robbit.mcap)  hardware:=sim|emulated
+  view:=true|false (the live Foxglove view, docs/view.md)  view_port:=8765
+gait_metrics (online metrics on gait/metrics, recorded) always runs.
 Unlike `stack`, launch does not wait for the graph before the sim starts, nor stop after a
 duration: stop it with Ctrl-C.
 """
@@ -26,6 +28,8 @@ def _nodes(context):
     hardware = LaunchConfiguration('hardware').perform(context)
     bag = LaunchConfiguration('bag').perform(context)
     ports = {'epos2': '/tmp/robbit-epos2.pty', 'servo': '/tmp/robbit-servo.pty'}
+    view = LaunchConfiguration('view').perform(context).lower() == 'true'
+    view_port = int(LaunchConfiguration('view_port').perform(context)) if view else None
     overrides = {
         'sim_node': {
             'pacing': LaunchConfiguration('pacing').perform(context),
@@ -48,7 +52,9 @@ def _nodes(context):
             output='screen',
             emulate_tty=True,
         )
-        for spec in graph.sim_graph(record=record, hardware=hardware, ports=ports)
+        for spec in graph.sim_graph(
+            record=record, hardware=hardware, ports=ports, view_port=view_port
+        )
     ]
 
 
@@ -64,6 +70,8 @@ def generate_launch_description():
             DeclareLaunchArgument('record', default_value='true'),
             DeclareLaunchArgument('bag', default_value='runs/robbit.mcap'),
             DeclareLaunchArgument('hardware', default_value='sim'),
+            DeclareLaunchArgument('view', default_value='false'),
+            DeclareLaunchArgument('view_port', default_value='8765'),
             OpaqueFunction(function=_nodes),
         ]
     )
