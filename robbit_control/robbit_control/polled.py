@@ -11,12 +11,18 @@ subscription's history depth must hold what arrives between two takes.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import ExitStack
 
 from rclpy.callback_groups import CallbackGroup
 
 
 class PolledGroup(CallbackGroup):
-    """A callback group no executor dispatches (they leave its entities out of the wait set)."""
+    """A callback group no executor dispatches (they leave its entities out of the wait set).
+
+    Honoured by rclpy's Python executors (SingleThreaded, MultiThreaded). The C++
+    EventsExecutor ignores callback groups: a node with polled subscriptions must not be
+    spun by it.
+    """
 
     def can_execute(self, entity) -> bool:
         return False
@@ -46,3 +52,33 @@ def take_all(subscription, limit: int = 100_000, raw: bool = False) -> Iterator:
         if taken is None:
             return
         yield taken if raw else taken[0]
+
+
+class MessageWait:
+    """Block until one of a few subscriptions has a message (or a timeout): a wait set of
+    just those, a few µs, where an executor pass over every entity of a node (parameter
+    services included) costs a few hundred µs. Take the messages with :func:`take_all`.
+
+    Uses rclpy's wait-set binding (what its executors are built on).
+    """
+
+    def __init__(self, node, subscriptions) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        self._context = node.context
+        self._subscriptions = tuple(subscriptions)
+        self._wait_set = _rclpy.WaitSet(
+            len(self._subscriptions), 0, 0, 0, 0, 0, node.context.handle
+        )
+
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s of wall time; True when a message is ready."""
+        with ExitStack() as stack:
+            stack.enter_context(self._context.handle)
+            wait_set = self._wait_set
+            wait_set.clear_entities()
+            for subscription in self._subscriptions:
+                stack.enter_context(subscription.handle)
+                wait_set.add_subscription(subscription.handle)
+            wait_set.wait(max(0, int(timeout * 1e9)))
+            return bool(wait_set.get_ready_entities('subscription'))

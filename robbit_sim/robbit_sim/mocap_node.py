@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import math
 import signal
 import threading
+import time
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
@@ -57,6 +58,7 @@ from .motive_csv import read_motive_csv
 from .sim_params import MOCAP_BACKENDS, MOCAP_SPECS, declare_all
 
 NS_PER_S = 1_000_000_000
+_SERVICE_POLL = 0.05  # [s] wall time between executor passes when sim/state is polled
 
 
 @dataclass
@@ -330,17 +332,28 @@ def main(args=None) -> None:
     node = None
     try:
         node = MocapNode()
-        # The C++ events executor: a Python wait set rebuilt for each of the 1000 sim/state
-        # callbacks a second made this node fall behind (and lose truth) on a loaded host.
-        executor = EventsExecutor() if EventsExecutor is not None else SingleThreadedExecutor()
-        executor.add_node(node)
-        # bounded waits: our SIGINT/SIGTERM handler only runs between them
         polled = getattr(node, 'poll_period', 0.0) > 0.0
-        timeout = node.poll_period if polled else 0.1
-        while rclpy.ok() and not _STOP.is_set():
-            executor.spin_once(timeout_sec=timeout)
-            if polled:
+        if polled:
+            # sim/state is taken in batches every poll_period (PolledGroup: a Python
+            # executor, which honours it); services and parameters every _SERVICE_POLL s
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            next_service = 0.0
+            while rclpy.ok() and not _STOP.is_set():
+                time.sleep(node.poll_period)
                 node.poll()
+                now = time.monotonic()
+                if now >= next_service:
+                    next_service = now + _SERVICE_POLL
+                    executor.spin_once(timeout_sec=0.0)
+        else:
+            # One callback per state (or the csv replay timer): the C++ events executor; a
+            # Python wait set rebuilt for each of 1000 callbacks a second falls behind.
+            executor = EventsExecutor() if EventsExecutor is not None else SingleThreadedExecutor()
+            executor.add_node(node)
+            # bounded waits: our SIGINT/SIGTERM handler only runs between them
+            while rclpy.ok() and not _STOP.is_set():
+                executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, OSError, ParameterException) as error:

@@ -53,6 +53,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+from robbit_control.polled import MessageWait, PolledGroup
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand, RobotState
 
@@ -64,7 +65,7 @@ from .sim_params import (
     defaults,
 )
 
-_SERVICE_POLL = 0.01  # [s] wall time between executor passes in max and realtime pacing
+_SERVICE_POLL = 0.05  # [s] wall time between executor passes (services, parameters)
 
 
 # --------------------------------------------------------------------------------------------
@@ -101,17 +102,31 @@ class SimNode(CountedPublishers, Node):
         self._state_every = round(1.0 / (period * self._values['state_publish_rate']))
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.clock_pub = self.create_publisher(Clock, '/clock', reliable)
+        # A reliable writer keeps the last `depth` samples until every reader acked them: 1 s
+        # of the 1 kHz truth, so readers that take in batches (recorder, mocap) lose nothing.
+        reliable_history = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.clock_pub = self.create_publisher(Clock, '/clock', reliable_history)
         self.feedback_pub = self.create_publisher(
             HwMotorFeedback, 'hw/motor/feedback', qos_profile_sensor_data
         )
-        self.state_pub = self.create_publisher(RobotState, 'sim/state', reliable)
+        self.state_pub = self.create_publisher(RobotState, 'sim/state', reliable_history)
+        # Commands are taken by the loop itself (_take_commands), never by the executor.
+        commands = PolledGroup()
         self.motor_sub = self.create_subscription(
-            HwMotorCommand, 'hw/motor/command', self._on_motor_command, reliable
+            HwMotorCommand,
+            'hw/motor/command',
+            self._on_motor_command,
+            reliable,
+            callback_group=commands,
         )
         self.servo_sub = self.create_subscription(
-            HwServoCommand, 'hw/servo/command', self._on_servo_command, reliable
+            HwServoCommand,
+            'hw/servo/command',
+            self._on_servo_command,
+            reliable,
+            callback_group=commands,
         )
+        self._command_wait = MessageWait(self, (self.motor_sub, self.servo_sub))
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/start', self._on_start)
 
@@ -317,7 +332,9 @@ class SimNode(CountedPublishers, Node):
             wake = start + timeout
             if self._command_stamp_ns < 0:
                 wake = min(next_resend, wake)
-            executor.spin_once(timeout_sec=max(0.0, min(wake - now, 0.05)))
+            # wait on the two command subscriptions only; services between waits
+            self._command_wait.wait(max(0.0, min(wake - now, 0.05)))
+            self._poll(executor)
             if self._reset_requested or self._values['pacing'] != 'lockstep' or _STOP.is_set():
                 return
 
@@ -330,13 +347,21 @@ class SimNode(CountedPublishers, Node):
         target = self._target_wall(t_ns + self.hw.period_ns, factor)
         self._poll(executor)
         remaining = target - time.monotonic()
-        if remaining > 0.0:
-            # block in the executor (commands, services) until the period is due
-            executor.spin_once(timeout_sec=remaining)
-            self._poll(executor)
-            remaining = target - time.monotonic()
-            if remaining > 0.0 and self._anchor is not None:
-                time.sleep(remaining)
+        if remaining > 0.0 and self._anchor is not None:
+            # Commands apply at the period boundary whenever they arrive in it: sleep, then
+            # take them. (A wait in the executor here, once per period, cost more CPU than
+            # the whole physics of the period.)
+            time.sleep(remaining)
+            self._take_commands()
+
+    def _take_commands(self) -> None:
+        for sub in (self.motor_sub, self.servo_sub):
+            while True:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                sub.callback(taken[0])
 
     def _poll(self, executor) -> None:
         """Take waiting commands without a wait set; the executor only every few ms.
@@ -345,13 +370,7 @@ class SimNode(CountedPublishers, Node):
         about 0.25 ms here, as much as the physics of a period; commands are taken directly
         each period and services/parameters are served every `_SERVICE_POLL` s of wall time.
         """
-        for sub in (self.motor_sub, self.servo_sub):
-            while True:
-                with sub.handle:
-                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                if taken is None:
-                    break
-                sub.callback(taken[0])
+        self._take_commands()
         now = time.monotonic()
         if now >= self._next_service_poll:
             self._next_service_poll = now + _SERVICE_POLL
