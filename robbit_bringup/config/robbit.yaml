@@ -41,7 +41,8 @@
     control_period: 0.001                 # [s] [0.0001, 0.01]
     clock_publish_rate: 100.0             # [Hz] [1, 10000]; nodes stamp with the samples' own
                                           # times, /clock only drives timers and watchdogs
-    state_publish_rate: 1000.0            # [Hz] [1, 10000]
+    state_publish_rate: 250.0             # [Hz] [1, 10000]; ground truth at the camera rate
+                                          # (4 readers at 1 kHz cost ~0.3 core on 2 cores)
     rtf_log_period: 5.0                   # [s] [0, 3600]
     physics:
       radius: 0.2                         # [m] [0.001, 10]

@@ -87,7 +87,7 @@ def format_health(health: dict) -> str:
             f'reached brake_trigger ({100.0 * health["controller_sample_ratio"]:.2f} %)'
         )
     parts.append(f'watchdog trips {health["watchdog_trips"]}')
-    parts.append(f'stale-encoder trips {health["stale_encoder_trips"]}')
+    parts.append(f'encoder-timeout trips {health["stale_encoder_trips"]}')
     if health['recorder_lost'] is not None:
         parts.append(f'recorder lost {health["recorder_lost"]} messages')
     return '  health: ' + ', '.join(parts)

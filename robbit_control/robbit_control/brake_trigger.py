@@ -26,7 +26,6 @@ from rclpy.qos import (
     DurabilityPolicy,
     QoSProfile,
     ReliabilityPolicy,
-    qos_profile_sensor_data,
 )
 from std_srvs.srv import SetBool
 
@@ -36,6 +35,7 @@ from robbit_control.links import PULSE_MAX_US, PULSE_MIN_US, SERVO_LINKS, make_s
 from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
 from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
 from robbit_control.params import check_choices, declare, pending
+from robbit_control.polled import SAMPLE_READER_QOS
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
@@ -90,9 +90,7 @@ class BrakeTrigger(CountedPublishers, Node):
             value('servo_engage_us').value,
             value('servo_release_us').value,
         )
-        self.create_subscription(
-            EncoderState, 'encoder', self._on_encoder, qos_profile_sensor_data
-        )
+        self.create_subscription(EncoderState, 'encoder', self._on_encoder, SAMPLE_READER_QOS)
         self.create_service(SetBool, '~/enable', self._on_enable)
         # Staleness in sim time: a node-clock timer (DDS deadlines count wall time).
         self.create_timer(max(0.001, value('encoder_timeout').value / 4.0), self._check_encoder)

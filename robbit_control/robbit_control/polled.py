@@ -14,6 +14,14 @@ from collections.abc import Iterator
 from contextlib import ExitStack
 
 from rclpy.callback_groups import CallbackGroup
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# The 1 kHz sample streams (hw/motor/feedback, encoder) as their readers take them: best effort
+# like rclpy's sensor-data profile, but a history of 100 ms instead of 5 samples, so a reader
+# that the host did not schedule for a few ms still gets every sample, in order.
+SAMPLE_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT
+)
 
 
 class PolledGroup(CallbackGroup):

@@ -19,8 +19,9 @@ from typing import NamedTuple, Protocol
 
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from robbit_control.polled import SAMPLE_READER_QOS
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback
 
 
@@ -82,7 +83,7 @@ class TopicMotorTransport:
         self._msg = HwMotorCommand()
         self._pub = node.create_publisher(HwMotorCommand, 'hw/motor/command', COMMAND_QOS)
         self._sub = node.create_subscription(
-            HwMotorFeedback, 'hw/motor/feedback', self._feedback, qos_profile_sensor_data
+            HwMotorFeedback, 'hw/motor/feedback', self._feedback, SAMPLE_READER_QOS
         )
 
     def _feedback(self, msg: HwMotorFeedback) -> None:

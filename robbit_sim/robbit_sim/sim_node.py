@@ -135,7 +135,7 @@ class SimNode(CountedPublishers, Node):
         self._servo_queue: list[tuple[int, int]] = []  # (stamp ns, pulse), in arrival order
         self._reset_requested = False
         self.lockstep_timeouts = 0
-        self.stale_commands = 0
+        self.off_period_commands = 0
         self._controller_seen = False
         self._clock_ready = False
         self.bad_commands = 0
@@ -196,10 +196,10 @@ class SimNode(CountedPublishers, Node):
         if self._values['pacing'] == 'lockstep' and 0 < stamp != now:
             # an answer to another period (late after a timeout, or from an earlier run):
             # applying it would make the run depend on message timing
-            self.stale_commands += 1
+            self.off_period_commands += 1
             self.get_logger().warning(
                 f'lockstep: hw/motor/command stamped {stamp / NS_PER_S:.3f} s while at '
-                f'{now / NS_PER_S:.3f} s: ignored ({self.stale_commands} so far)',
+                f'{now / NS_PER_S:.3f} s: ignored ({self.off_period_commands} so far)',
                 throttle_duration_sec=5.0,
             )
             return
@@ -393,8 +393,8 @@ class SimNode(CountedPublishers, Node):
         self.get_logger().info(
             f'{"final: " if final else ""}sim time {sim_ns / NS_PER_S:.3f} s, real-time factor '
             f'{recent:.2f} (last {now - self._log_wall:.1f} s), {total:.2f} overall, pacing '
-            f'{self._values["pacing"]}, lockstep timeouts {self.lockstep_timeouts}, stale '
-            f'commands {self.stale_commands}, bad commands {self.bad_commands}'
+            f'{self._values["pacing"]}, lockstep timeouts {self.lockstep_timeouts}, '
+            f'off-period commands {self.off_period_commands}, bad commands {self.bad_commands}'
         )
         self._log_wall, self._log_sim_ns = now, sim_ns
 
