@@ -19,7 +19,6 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
 from rclpy.qos import (
     QoSDurabilityPolicy,
     QoSProfile,
@@ -28,6 +27,8 @@ from rclpy.qos import (
 )
 
 from robbit_analysis.metrics import CubeParams, OnlineGaitMetrics, planar_from_pose
+from robbit_control import params as robbit_params
+from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
 from robbit_msgs.msg import BrakeEvent, GaitMetrics, RobotState
 
 SOURCES = ('auto', 'mocap', 'sim')
@@ -37,7 +38,7 @@ def _seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-class GaitMetricsNode(Node):
+class GaitMetricsNode(RobbitNode):
     """Keeps a sliding window of trajectory and brakes; publishes the figures at 1 Hz."""
 
     def __init__(self) -> None:
@@ -156,10 +157,17 @@ class GaitMetricsNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
+    try:
+        robbit_params.init('gait_metrics', args)
+    except STARTUP_ERRORS as error:
+        startup_failed('gait_metrics', error)
     node = None
     try:
-        node = GaitMetricsNode()
+        try:
+            node = GaitMetricsNode()
+            node.check_overrides()
+        except (*STARTUP_ERRORS, ValueError) as error:
+            startup_failed('gait_metrics', error)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -47,7 +47,6 @@ from rcl_interfaces.msg import (
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import (
     QoSDurabilityPolicy,
     QoSHistoryPolicy,
@@ -66,6 +65,8 @@ from robbit_bringup.mcap_writer import (
     message_definition,
     qos_dict,
 )
+from robbit_control import params as robbit_params
+from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
 
 # DESIGN §4: every robbit topic (relative, so the namespace moves them), mocap and /clock.
 DEFAULT_TOPICS = [
@@ -181,7 +182,7 @@ def message_class(type_name: str):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
-class Recorder(Node):
+class Recorder(RobbitNode):
     """Discovers the requested topics, subscribes raw and writes them to one MCAP file."""
 
     def __init__(self) -> None:
@@ -258,6 +259,7 @@ class Recorder(Node):
             ),
         ).value
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.check_overrides()  # before the file exists: a failed start leaves no bag
 
         parameters, source = load_run_parameters(run_parameters)
         version = project_version()
@@ -553,7 +555,10 @@ def main(args=None) -> int:
     queued in the subscriptions; here a signal only ends the loop, the queues are drained, and
     the file is finished before shutdown.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        robbit_params.init('recorder', args, signal_handler_options=SignalHandlerOptions.NO)
+    except STARTUP_ERRORS as error:
+        startup_failed('recorder', error)
     stop = []
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda signum, frame: stop.append(signum))
@@ -572,8 +577,9 @@ def main(args=None) -> int:
         node.drain()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (FileExistsError, OSError, ValueError) as error:
-        print(f'recorder: {error}', file=sys.stderr)
+    except (*STARTUP_ERRORS, FileExistsError, OSError, ValueError) as error:
+        # one FATAL line: the stack shows it on screen
+        rclpy.logging.get_logger('recorder').fatal(f'recorder: {error}')
         status = 1
     finally:
         if node is not None:

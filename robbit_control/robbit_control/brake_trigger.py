@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
-from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
     QoSProfile,
@@ -27,10 +26,17 @@ from rclpy.qos import (
 from std_srvs.srv import SetBool
 
 from robbit_control.driver_main import run_driver, safe_steps
-from robbit_control.links import PULSE_MAX_US, PULSE_MIN_US, SERVO_LINKS, make_servo_link
+from robbit_control.links import (
+    PULSE_MAX_US,
+    PULSE_MIN_US,
+    SERVO_LINK_PARAMETERS,
+    SERVO_LINKS,
+    make_servo_link,
+    unused_parameters,
+)
 from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
 from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
-from robbit_control.params import check_choices, declare, pending
+from robbit_control.params import RobbitNode, check_choices, declare, pending
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
@@ -61,7 +67,7 @@ def _stamp_seconds(stamp) -> float:
 NODE_NAME = 'brake_trigger'
 
 
-class BrakeTrigger(CountedPublishers, Node):
+class BrakeTrigger(CountedPublishers, RobbitNode):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -78,6 +84,9 @@ class BrakeTrigger(CountedPublishers, Node):
         self.brake_pub = self.create_publisher(BrakeCommand, 'brake/command', COMMAND_QOS)
         self.event_pub = self.create_publisher(BrakeEvent, 'brake/events', EVENT_QOS)
         value = self.get_parameter
+        self.accept_unused_parameters(
+            unused_parameters(SERVO_LINK_PARAMETERS, value('servo_link').value)
+        )
         self.servo = make_servo_link(
             value('servo_link').value,
             self,

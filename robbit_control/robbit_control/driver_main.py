@@ -12,11 +12,11 @@ from __future__ import annotations
 import signal
 
 import rclpy
-from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
-from robbit_control.params import make_executor
+from robbit_control import params
+from robbit_control.params import STARTUP_ERRORS, make_executor, startup_failed
 
 
 def safe_steps(node, *steps) -> None:
@@ -29,20 +29,24 @@ def safe_steps(node, *steps) -> None:
 
 
 def run_driver(node_class, node_name: str, args=None) -> None:
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        params.init(node_name, args, signal_handler_options=SignalHandlerOptions.NO)
+    except STARTUP_ERRORS as exc:
+        startup_failed(node_name, exc)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     node = None
     try:
-        node = node_class()
-        executor = make_executor(node)
+        try:
+            node = node_class()
+            executor = make_executor(node)
+            node.check_overrides()
+        except (*STARTUP_ERRORS, ValueError) as exc:
+            # A rejected start-up value (YAML or -p): one FATAL line, exit 1, no traceback.
+            startup_failed(node_name, exc)
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except InvalidParameterValueException as exc:
-        # A rejected start-up value (YAML or -p): say why, exit non-zero, no traceback.
-        rclpy.logging.get_logger(node_name).fatal(str(exc))
-        raise SystemExit(1) from None
     finally:
         if node is not None:
             node.stop()

@@ -81,6 +81,25 @@ SERVO_LINKS: dict[str, Callable[..., ServoLink]] = {
     'serial': _serial_link,
 }
 
+# Parameters each link declares when it is selected (a test checks them against the
+# declarations); brake_trigger accepts the others' names unused, since one YAML lists them all.
+SERVO_LINK_PARAMETERS: dict[str, tuple[str, ...]] = {
+    'topic': (),
+    'serial': (
+        'servo_port',
+        'servo_baud',
+        'servo_reply_timeout',
+        'servo_retries',
+        'servo_ready_timeout',
+        'servo_reopen_period',
+    ),
+}
+
+
+def unused_parameters(table: dict[str, tuple[str, ...]], selected: str) -> set[str]:
+    """The parameter names of every entry of ``table`` but ``selected``."""
+    return {name for kind, names in table.items() if kind != selected for name in names}
+
 
 def make_servo_link(
     kind: str, node: Node, engage_us: int, release_us: int, **options

@@ -11,10 +11,10 @@ watchdog) are in the ROS-free :mod:`robbit_control.motor`.
 from __future__ import annotations
 
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from robbit_control.driver_main import run_driver, safe_steps
+from robbit_control.links import unused_parameters
 from robbit_control.motor import (
     TORQUE_REFERENCES,
     MotorController,
@@ -22,9 +22,14 @@ from robbit_control.motor import (
     MotorModel,
     flywheel_torque,
 )
-from robbit_control.params import check_choices, declare, pending
+from robbit_control.params import RobbitNode, check_choices, declare, pending
 from robbit_control.published import CountedPublishers
-from robbit_control.transports import MOTOR_TRANSPORTS, MotorFeedback, make_motor_transport
+from robbit_control.transports import (
+    MOTOR_TRANSPORT_PARAMETERS,
+    MOTOR_TRANSPORTS,
+    MotorFeedback,
+    make_motor_transport,
+)
 from robbit_msgs.msg import EncoderState, MotorCommand, MotorState
 
 STATUSWORD_FAULT = 0x0008  # CiA 402 statusword bit 3
@@ -33,7 +38,7 @@ STATUSWORD_FAULT = 0x0008  # CiA 402 statusword bit 3
 NODE_NAME = 'motor_driver'
 
 
-class MotorDriver(CountedPublishers, Node):
+class MotorDriver(CountedPublishers, RobbitNode):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -46,9 +51,9 @@ class MotorDriver(CountedPublishers, Node):
         self._encoder = EncoderState()
         self.encoder_pub = self.create_publisher(EncoderState, 'encoder', qos_profile_sensor_data)
         self.state_pub = self.create_publisher(MotorState, 'motor/state', 10)
-        self.transport = make_motor_transport(
-            self.get_parameter('transport').value, self, self._on_feedback
-        )
+        kind = self.get_parameter('transport').value
+        self.accept_unused_parameters(unused_parameters(MOTOR_TRANSPORT_PARAMETERS, kind))
+        self.transport = make_motor_transport(kind, self, self._on_feedback)
         self.create_subscription(
             MotorCommand,
             'motor/torque_setpoint',

@@ -1,22 +1,278 @@
-"""Parameter declaration with descriptors (unit in the description, ranges, read-only).
+"""Parameter declaration with descriptors (unit in the description, ranges, read-only), and
+the start-up checks every Robbit node shares.
 
 Both robbit_control nodes declare their parameters through :func:`declare` so every parameter
 carries its contract; cross-parameter checks stay in each node's set-parameters callback,
 registered before the declarations so that YAML values are checked too.
+
+Start-up (every Robbit node, robbit_sim/analysis/bringup included):
+
+- :func:`init` replaces ``rclpy.init``: each ``--params-file`` must be YAML that holds
+  parameters (:func:`check_params_file`), and an argument rcl refuses becomes one line.
+- :class:`RobbitNode` (the nodes' base class) accepts an integer literal for a double
+  parameter, as ROS users write it (``-p torque:=0``, ``impulse_limit: 0`` in YAML, ``ros2
+  param set ... 1``): the value is converted before the type and range checks.
+- :meth:`RobbitNode.check_overrides`, once every parameter is declared, refuses a name the
+  node does not know (rclpy would ignore it) and names the node and the parameter.
+- A node that cannot start logs the reason as one FATAL line (:func:`startup_failed`), the
+  line `stack` shows on screen, and exits non-zero without a traceback.
 """
 
 from __future__ import annotations
+
+import difflib
+import re
+import sys
 
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
     ParameterDescriptor,
+    ParameterType,
     SetParametersResult,
 )
+import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 EXECUTORS = ('events', 'single_threaded')
+# Overrides rclpy itself consumes without a declaration (QoS overrides of publishers).
+_IMPLICIT_PREFIXES = ('qos_overrides.',)
+
+
+class StartupError(Exception):
+    """A node cannot start; the message is the one-line reason (it names the node)."""
+
+
+# What a node's main() catches at start-up to log one line instead of a traceback.
+STARTUP_ERRORS = (StartupError, ParameterException)
+
+
+_RCLPY_REFUSAL = re.compile(
+    r'Invalid parameter value \((.*)\) for parameter\. Reason: (.*): (\S+)'
+)
+
+
+def startup_failed(node_name: str, error: Exception, code: int = 1):
+    """Log ``error`` as the node's one FATAL line and exit with ``code`` (no traceback)."""
+    text = ' '.join(str(error).split()) or type(error).__name__
+    refused = _RCLPY_REFUSAL.fullmatch(text)
+    if refused:  # rclpy's wording of a rejected value, shortened
+        value, reason, name = refused.groups()
+        text = f'parameter {name} = {value} refused: {reason}'
+    if not text.startswith(f'{node_name}:'):
+        text = f'{node_name}: {text}'
+    rclpy.logging.get_logger(node_name).fatal(text)
+    raise SystemExit(code) from None
+
+
+def params_files(args=None) -> list[str]:
+    """The ``--params-file`` paths of a command line (``args``; None: sys.argv)."""
+    argv = list(sys.argv if args is None else args)
+    files = []
+    for index, arg in enumerate(argv):
+        if arg == '--params-file' and index + 1 < len(argv):
+            files.append(argv[index + 1])
+    return files
+
+
+def check_params_file(path) -> int:
+    """Number of parameters in a ROS 2 parameter file; StartupError with the reason if it
+    is missing, not YAML, or holds no parameters (e.g. a bare string).
+
+    The format: node names (or namespaces nesting them, or wildcards such as ``/**``) mapping
+    to ``ros__parameters: {name: value}`` (nested mappings are dotted names).
+    """
+    import yaml
+
+    try:
+        with open(path, encoding='utf-8') as stream:
+            data = yaml.safe_load(stream)
+    except FileNotFoundError:
+        raise StartupError(f'parameter file {path}: no such file') from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise StartupError(f'parameter file {path}: cannot read it ({error})') from None
+    except yaml.YAMLError as error:
+        mark = getattr(error, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+        problem = getattr(error, 'problem', None) or str(error).splitlines()[0]
+        raise StartupError(f'parameter file {path}: not valid YAML{where}: {problem}') from None
+    expected = "expected '<node name>: {ros__parameters: {<name>: <value>}}'"
+    if data is None:
+        raise StartupError(f'parameter file {path} is empty: it holds no parameters; {expected}')
+    if not isinstance(data, dict):
+        raise StartupError(
+            f'parameter file {path} holds no parameters: it is a {_yaml_kind(data)} '
+            f'({_short(data)}), not a mapping of node names; {expected}'
+        )
+
+    def count(section: dict, where: str) -> int:
+        found = 0
+        for key, value in section.items():
+            if key == 'ros__parameters':
+                if not isinstance(value, dict):
+                    raise StartupError(
+                        f'parameter file {path}: {where}ros__parameters is a '
+                        f'{_yaml_kind(value)}, not a mapping of parameter names to values'
+                    )
+                found += _count_leaves(value)
+            elif isinstance(value, dict):
+                found += count(value, f'{where}{key}/')
+            else:
+                raise StartupError(
+                    f"parameter file {path}: '{where}{key}' is {_short(value)}, neither a node "
+                    f'(with ros__parameters) nor a namespace; {expected}'
+                )
+        return found
+
+    found = count(data, '')
+    if not found:
+        raise StartupError(f'parameter file {path} holds no parameters; {expected}')
+    return found
+
+
+def _count_leaves(mapping: dict) -> int:
+    return sum(_count_leaves(v) if isinstance(v, dict) else 1 for v in mapping.values())
+
+
+def _yaml_kind(value) -> str:
+    if isinstance(value, list):
+        return 'list'
+    if isinstance(value, dict):
+        return 'mapping'
+    if isinstance(value, str):
+        return 'string'
+    if isinstance(value, bool):
+        return 'boolean'
+    if isinstance(value, (int, float)):
+        return 'number'
+    return type(value).__name__
+
+
+def _short(value, limit: int = 40) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + '...'
+
+
+def init(node_name: str, args=None, **init_kwargs) -> None:
+    """``rclpy.init`` after checking each ``--params-file``; StartupError (one line) instead
+    of rcl's "Failed to parse global arguments" traceback."""
+    for path in params_files(args):
+        check_params_file(path)
+    try:
+        rclpy.init(args=args, **init_kwargs)
+    except Exception as error:  # RCLError / RuntimeError from rcl argument parsing
+        raise StartupError(f'{node_name}: {_rcl_reason(error)}') from None
+
+
+def _rcl_reason(error: Exception) -> str:
+    """rcl's message without its source locations (', at /path/file.c:123')."""
+    text = re.sub(r',? at [^ ,]+\.c(pp)?:\d+', '', str(error))
+    return ' '.join(text.split())
+
+
+class RobbitNode(Node):
+    """rclpy Node with the Robbit start-up rules (module docstring): integers are accepted
+    for double parameters, and :meth:`check_overrides` refuses unknown parameter names."""
+
+    def __init__(self, node_name: str, **kwargs) -> None:
+        self._unused_parameters: set[str] = set()
+        super().__init__(node_name, **kwargs)
+        self.add_pre_set_parameters_callback(self._integers_for_doubles)
+
+    def declare_parameters(self, namespace, parameters, ignore_override: bool = False):
+        """Node.declare_parameters; an integer override of a double is converted first."""
+        if not ignore_override:
+            for parameter in parameters:
+                name = f'{namespace}.{parameter[0]}' if namespace else parameter[0]
+                default = parameter[1] if len(parameter) > 1 else None
+                descriptor = parameter[2] if len(parameter) > 2 else None
+                self._coerce_override(name, default, descriptor)
+        return super().declare_parameters(namespace, parameters, ignore_override)
+
+    def _coerce_override(self, name: str, default, descriptor) -> None:
+        override = self._parameter_overrides.get(name)
+        if override is None:
+            return
+        kind = _declared_type(default, descriptor)
+        value = override.value
+        if kind == ParameterType.PARAMETER_DOUBLE and _is_int(value):
+            self._parameter_overrides[name] = Parameter(name, value=float(value))
+        elif kind == ParameterType.PARAMETER_DOUBLE_ARRAY and _is_int_list(value):
+            self._parameter_overrides[name] = Parameter(name, value=[float(v) for v in value])
+
+    def _integers_for_doubles(self, params: list[Parameter]) -> list[Parameter]:
+        """Pre-set callback: an integer for a declared double parameter becomes a double."""
+        out = []
+        for param in params:
+            if self.has_parameter(param.name):
+                kind = self.describe_parameter(param.name).type
+                if kind == ParameterType.PARAMETER_DOUBLE and _is_int(param.value):
+                    param = Parameter(param.name, value=float(param.value))
+                elif kind == ParameterType.PARAMETER_DOUBLE_ARRAY and _is_int_list(param.value):
+                    param = Parameter(param.name, value=[float(v) for v in param.value])
+            out.append(param)
+        return out
+
+    def accept_unused_parameters(self, names) -> None:
+        """Names this node knows but does not declare in this configuration (the serial
+        options of a topic transport): the shared YAML may set them, check_overrides passes
+        them."""
+        self._unused_parameters.update(names)
+
+    def unknown_overrides(self) -> list[str]:
+        """Overridden names (--params-file or -p) that no declaration consumed."""
+        return sorted(
+            name
+            for name in self._parameter_overrides
+            if name not in self._parameters
+            and name not in self._unused_parameters
+            and not name.startswith(_IMPLICIT_PREFIXES)
+        )
+
+    def check_overrides(self) -> None:
+        """StartupError naming the node and each unknown parameter (call after the last
+        declaration); rclpy itself ignores an override nobody declares."""
+        unknown = self.unknown_overrides()
+        if not unknown:
+            return
+        known = sorted(set(self._parameters) | self._unused_parameters)
+        parts = []
+        for name in unknown:
+            close = difflib.get_close_matches(name, known, n=1)
+            parts.append(f"'{name}'" + (f" (did you mean '{close[0]}'?)" if close else ''))
+        plural = 's' if len(unknown) > 1 else ''
+        node = self.get_fully_qualified_name()
+        raise StartupError(
+            f'{self.get_name()}: unknown parameter{plural} {", ".join(parts)}: {node} '
+            'declares no such parameter'
+        )
+
+
+def _declared_type(default, descriptor) -> int:
+    if isinstance(default, Parameter.Type):
+        return default.value
+    if descriptor is not None and descriptor.dynamic_typing:
+        return ParameterType.PARAMETER_NOT_SET
+    if isinstance(default, float):
+        return ParameterType.PARAMETER_DOUBLE
+    if (
+        isinstance(default, (list, tuple))
+        and default
+        and all(isinstance(v, float) for v in default)
+    ):
+        return ParameterType.PARAMETER_DOUBLE_ARRAY
+    return ParameterType.PARAMETER_NOT_SET
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_int_list(value) -> bool:
+    return isinstance(value, (list, tuple)) and bool(value) and all(_is_int(v) for v in value)
 
 
 def declare(

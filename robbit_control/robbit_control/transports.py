@@ -129,6 +129,23 @@ MOTOR_TRANSPORTS: dict[str, Callable[..., MotorTransport]] = {
     'epos2': _epos2_transport,
 }
 
+# Parameters each transport declares when it is selected (a test checks them against the
+# declarations); motor_driver accepts the others' names unused, since one YAML lists them all.
+MOTOR_TRANSPORT_PARAMETERS: dict[str, tuple[str, ...]] = {
+    'topic': (),
+    'epos2': (
+        'port',
+        'baud',
+        'node_id',
+        'framing',
+        'poll_rate',
+        'timeout',
+        'retries',
+        'resync_delay',
+        'recovery_period',
+    ),
+}
+
 
 def make_motor_transport(kind: str, node: Node, on_feedback, **options) -> MotorTransport:
     try:

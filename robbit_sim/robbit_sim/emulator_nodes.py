@@ -21,16 +21,17 @@ import threading
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
+from robbit_control import params as robbit_params
+from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand
 from robbit_sim.emulators import arduino_emulator, epos2_emulator
 
 COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 
 
-class _EmulatorNode(Node):
+class _EmulatorNode(RobbitNode):
     def __init__(self, name: str):
         super().__init__(name)
         self.declare_parameter(
@@ -125,11 +126,18 @@ class ServoEmulatorNode(_EmulatorNode):
         return super().destroy_node()
 
 
-def _run(node_class, args=None):
-    rclpy.init(args=args)
+def _run(node_class, name: str, args=None):
+    try:
+        robbit_params.init(name, args)
+    except STARTUP_ERRORS as error:
+        startup_failed(name, error)
     node = None
     try:
-        node = node_class()
+        try:
+            node = node_class()
+            node.check_overrides()
+        except (*STARTUP_ERRORS, ValueError, OSError) as error:
+            startup_failed(name, error)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -140,8 +148,8 @@ def _run(node_class, args=None):
 
 
 def epos2_main(args=None):
-    _run(Epos2EmulatorNode, args)
+    _run(Epos2EmulatorNode, 'epos2_emulator', args)
 
 
 def servo_main(args=None):
-    _run(ServoEmulatorNode, args)
+    _run(ServoEmulatorNode, 'servo_emulator', args)

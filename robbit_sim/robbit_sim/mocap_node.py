@@ -34,17 +34,17 @@ from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
-from rclpy.exceptions import ParameterException
 
 try:
     from rclpy.experimental import EventsExecutor
 except ImportError:  # older rclpy
     EventsExecutor = None
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
+from robbit_control import params as robbit_params
+from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import RobotState
 
@@ -172,7 +172,7 @@ def _to_msg(frame: MocapFrame, frame_id: str) -> PoseStamped:
     return msg
 
 
-class MocapNode(CountedPublishers, Node):
+class MocapNode(CountedPublishers, RobbitNode):
     def __init__(self) -> None:
         super().__init__('mocap_node')
         self._names = {s.name for s in MOCAP_SPECS}
@@ -307,12 +307,19 @@ def _interrupt(signum, frame):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        robbit_params.init('mocap_node', args, signal_handler_options=SignalHandlerOptions.NO)
+    except STARTUP_ERRORS as error:
+        startup_failed('mocap_node', error, 2)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     node = None
     try:
-        node = MocapNode()
+        try:
+            node = MocapNode()
+            node.check_overrides()
+        except (*STARTUP_ERRORS, ValueError, OSError) as error:
+            startup_failed('mocap_node', error, 2)
         # The C++ events executor: a Python wait set rebuilt for each of the 1000 sim/state
         # callbacks a second made this node fall behind (and lose truth) on a loaded host.
         executor = EventsExecutor() if EventsExecutor is not None else SingleThreadedExecutor()
@@ -322,9 +329,6 @@ def main(args=None) -> None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, OSError, ParameterException) as error:
-        rclpy.logging.get_logger('mocap_node').fatal(f'mocap_node: {error}')
-        raise SystemExit(2) from None
     finally:
         if node is not None:
             dropped = getattr(getattr(node, 'model', None), 'dropped', 0)

@@ -47,14 +47,14 @@ import time
 
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
-from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+from robbit_control import params as robbit_params
+from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand, RobotState
 
@@ -231,7 +231,7 @@ def build_hardware(values: dict) -> SimulatedHardware:
 # ROS node
 
 
-class SimNode(CountedPublishers, Node):
+class SimNode(CountedPublishers, RobbitNode):
     """The hardware stand-in; `run()` is its loop (pacing needs more than a timer)."""
 
     def __init__(self) -> None:
@@ -591,20 +591,24 @@ def _interrupt(signum, frame):
 def main(args=None) -> None:
     # Our own SIGINT/SIGTERM handling: the context stays valid, so the final real-time
     # factor still reaches the log before shutdown.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        robbit_params.init('sim_node', args, signal_handler_options=SignalHandlerOptions.NO)
+    except STARTUP_ERRORS as error:
+        startup_failed('sim_node', error, 2)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     node = None
     try:
-        node = SimNode()
+        try:
+            node = SimNode()
+            node.check_overrides()
+        except (*STARTUP_ERRORS, ValueError) as error:
+            startup_failed('sim_node', f'invalid parameters: {error}', 2)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         node.run(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, ParameterException) as error:
-        rclpy.logging.get_logger('sim_node').fatal(f'sim_node: invalid parameters: {error}')
-        raise SystemExit(2) from None
     finally:
         if node is not None:
             node._log_rtf(final=True)
