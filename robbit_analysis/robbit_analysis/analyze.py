@@ -22,7 +22,7 @@ import sys
 
 import numpy as np
 
-from robbit_analysis.bag import BagError, Run, read_bag
+from robbit_analysis.bag import BagError, Run, describe_salvage, read_bag
 from robbit_analysis.metrics import (
     DEFAULT_WINDOW,
     CubeParams,
@@ -229,11 +229,7 @@ def summary_line(entry: dict) -> str:
         f'{f("window", "{:.1f}")} s [{entry["source"]}]'
     )
     if entry.get('salvaged'):
-        s = entry['salvage']
-        line += (
-            f' (salvaged: {s["messages"]} messages read, {s["bytes_lost"]} bytes lost, '
-            f'~{s["messages_lost_estimate"]} messages)'
-        )
+        line += f' (salvaged: {describe_salvage(entry["salvage"])})'
     return line
 
 

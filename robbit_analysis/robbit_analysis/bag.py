@@ -26,10 +26,21 @@ from dataclasses import dataclass, field
 import json
 import os
 import pathlib
+import struct
+import zlib
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.records import (
+    Channel,
+    Chunk,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    Metadata,
+    Schema,
+)
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
@@ -39,6 +50,27 @@ MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 class BagError(Exception):
     """A bag that cannot be read as asked (missing, not MCAP, truncated)."""
+
+
+def _damage_errors() -> tuple[type[BaseException], ...]:
+    errors = [McapError, struct.error, ValueError, KeyError, IndexError, EOFError, zlib.error]
+    try:
+        import zstandard
+
+        errors.append(zstandard.ZstdError)
+    except ImportError:
+        pass
+    try:
+        import lz4.frame  # noqa: F401 - LZ4FrameError is a RuntimeError
+
+        errors.append(RuntimeError)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+# What the mcap readers raise on damaged bytes (beyond McapError).
+DAMAGE_ERRORS = _damage_errors()
 
 
 _PRIMITIVE_DTYPES = {
@@ -280,6 +312,12 @@ def has_footer(path) -> bool:
         return f.read() == MCAP_MAGIC
 
 
+def check_mcap(path) -> pathlib.Path:
+    """The MCAP file at ``path`` (or the one in a directory); BagError saying what it is if it
+    is none: missing, empty, a text file, other bytes, or cut inside the magic."""
+    return _check(path)
+
+
 def _check(path) -> pathlib.Path:
     path = pathlib.Path(path)
     if not path.exists():
@@ -289,10 +327,33 @@ def _check(path) -> pathlib.Path:
         if len(found) != 1:
             raise BagError(f'{path}: a directory with {len(found)} .mcap files; give the file')
         path = found[0]
-    with open(path, 'rb') as f:
-        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            raise BagError(f'{path}: not an MCAP file (or empty: the recorder never flushed)')
-    return path
+    try:
+        with open(path, 'rb') as f:
+            head = f.read(64)
+    except OSError as error:
+        raise BagError(f'{path}: cannot read it ({error.strerror})') from None
+    if head.startswith(MCAP_MAGIC):
+        return path
+    if not head:
+        raise BagError(f'{path}: empty file (0 bytes; a recorder that never flushed leaves one)')
+    if MCAP_MAGIC.startswith(head):
+        raise BagError(f'{path}: {len(head)} bytes, cut inside the MCAP magic: nothing to read')
+    raise BagError(f'{path}: not an MCAP file ({_what_bytes(head)})')
+
+
+def _what_bytes(head: bytes) -> str:
+    """A few words on what a file that is not MCAP starts with."""
+    text = None
+    for cut in range(4):  # the 64 bytes read may end inside a UTF-8 character
+        try:
+            text = head[: len(head) - cut].decode('utf-8')
+            break
+        except UnicodeDecodeError:
+            continue
+    if text is not None and all(c.isprintable() or c in '\t\n\r' for c in text):
+        lines = text.strip().splitlines()
+        return f'a text file starting {lines[0][:30]!r}' if lines else 'a text file of blanks'
+    return f'starts with bytes {head[:8].hex(" ")}'
 
 
 def read_bag(path, topics: Iterable[str] | None = None, *, salvage: bool = False) -> Run:
@@ -306,7 +367,14 @@ def read_bag(path, topics: Iterable[str] | None = None, *, salvage: bool = False
                 'writing); use --salvage to read every complete message'
             )
         return _read_stream(path, topics)
-    run = _read_indexed(path, topics)
+    try:
+        run = _read_indexed(path, topics)
+    except BagError:
+        if not salvage:
+            raise
+        run = _read_stream(path, topics)  # damaged inside: every record that is intact
+        run.salvage['truncated'] = False
+        return run
     if salvage:
         run.salvage = {'truncated': False, 'bytes_lost': 0, 'messages': _total(run)}
     return run
@@ -343,16 +411,40 @@ def _read_indexed(path: pathlib.Path, topics) -> Run:
             metadata = {}
             for record in reader.iter_metadata():
                 metadata[record.name] = dict(record.metadata)  # the last record of a name wins
-    except McapError as error:
-        raise BagError(f'{path}: unreadable MCAP ({error}); try --salvage') from error
-    return Run(path, _finish(result, rows), metadata)
+    except DAMAGE_ERRORS as error:
+        raise BagError(
+            f'{path}: damaged MCAP ({type(error).__name__}: {error}); try --salvage'
+        ) from error
+    return Run(path, _finish_or_fail(path, result, rows), metadata)
+
+
+def _finish_or_fail(path, topics, rows) -> dict[str, TopicData]:
+    """_finish; BagError naming the topic whose messages do not decode (damaged bytes)."""
+    for name in topics:
+        try:
+            _finish({name: topics[name]}, {name: rows[name]})
+        except DAMAGE_ERRORS as error:
+            raise BagError(
+                f'{path}: messages of {name} do not decode ({type(error).__name__}: {error}): '
+                'damaged data; try --salvage'
+            ) from error
+    return topics
+
+
+@dataclass
+class DamagedChunk:
+    """A complete chunk whose content is damaged (decompression or CRC fails): skipped."""
+
+    chunk: Chunk
+    reason: str
 
 
 def iter_complete_records(f):
     """(record, end offset of its top-level record) for every complete record of a file.
 
-    Stops quietly at the first incomplete or damaged record (a truncated file ends inside
-    one); chunks are opened here so that a chunk counts only when it is complete.
+    Stops quietly at the first incomplete or damaged top-level record (a truncated file ends
+    inside one); chunks are opened here so that a chunk counts only when it is complete, and
+    a chunk whose content is damaged is yielded as a :class:`DamagedChunk` and skipped.
     """
     reader = StreamReader(f, emit_chunks=True)
     records = reader.records
@@ -365,17 +457,33 @@ def iter_complete_records(f):
             return
         end = f.tell()
         if isinstance(record, Chunk):
-            inner = StreamReader(_chunk_bytes(record), skip_magic=True).records
-            while True:
-                try:
-                    yield next(inner), end
-                except StopIteration:
-                    break
-                except McapError:  # EndOfFile at the end of the chunk's records
-                    break
+            try:
+                inner = list(_chunk_records(record))
+            except DAMAGE_ERRORS as error:
+                yield DamagedChunk(record, f'{type(error).__name__}: {error}'), end
+                continue
+            for inner_record in inner:
+                yield inner_record, end
             continue
         yield record, end
         if isinstance(record, Footer):
+            return
+
+
+def _chunk_records(chunk: Chunk):
+    """The records of a chunk; raises on damage (decompression, CRC, a cut record)."""
+    data = _chunk_bytes(chunk)
+    if chunk.uncompressed_crc and zlib.crc32(data.getbuffer()) != chunk.uncompressed_crc:
+        raise ValueError('chunk CRC mismatch')
+    inner = StreamReader(data, skip_magic=True).records
+    while True:
+        try:
+            yield next(inner)
+        except StopIteration:
+            return
+        except McapError:  # EndOfFile at the end of the chunk's records
+            if data.tell() < len(data.getbuffer()):
+                raise
             return
 
 
@@ -397,14 +505,31 @@ def _chunk_bytes(chunk: Chunk):
     return io.BytesIO(data)
 
 
+class _ScanEnd(int):
+    """Bytes used by complete records; ``data_complete``: the DataEnd record was among them
+    (a cut after it lost only the summary, no message); ``damaged``: the (start, end) message
+    times [ns] of each damaged chunk skipped."""
+
+    def __new__(cls, value: int, data_complete: bool = False, damaged=()):
+        self = super().__new__(cls, value)
+        self.data_complete = data_complete
+        self.damaged = list(damaged)
+        return self
+
+
 def _scan(path: pathlib.Path):
-    """Schemas, channels, messages (in file order), metadata and bytes used of any MCAP file."""
+    """Schemas, channels, messages (in file order), metadata and bytes used of any MCAP file;
+    the last also tells whether the data section was complete (its DataEnd record came)."""
     schemas, channels, messages, metadata = {}, {}, [], []
-    used = len(MCAP_MAGIC)
+    used = _ScanEnd(len(MCAP_MAGIC))
     with open(path, 'rb') as f:
         for record, end in iter_complete_records(f):
-            used = end
-            if isinstance(record, Schema):
+            used = _ScanEnd(end, used.data_complete or isinstance(record, DataEnd), used.damaged)
+            if isinstance(record, DamagedChunk):
+                used.damaged.append(
+                    (record.chunk.message_start_time, record.chunk.message_end_time)
+                )
+            elif isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
                 channels[record.id] = record
@@ -415,20 +540,149 @@ def _scan(path: pathlib.Path):
     return schemas, channels, messages, metadata, used
 
 
-def _salvage_report(path, messages, used, chunk_bytes_per_message) -> dict:
+_CHUNK_OPCODE = 0x06
+
+
+def _partial_chunk_span(path, offset: int) -> tuple[int, int] | None:
+    """(message_start_time, message_end_time) [ns] of an incomplete chunk at ``offset``, when
+    its header made it to the file (opcode, length, then the two times)."""
+    with open(path, 'rb') as f:
+        f.seek(offset)
+        head = f.read(25)
+    if len(head) < 25 or head[0] != _CHUNK_OPCODE:
+        return None
+    start, end = struct.unpack_from('<QQ', head, 9)
+    return (start, end) if start <= end else None
+
+
+def _statistics(path):
+    """The Statistics record of a finished file's summary, None if it cannot be read."""
+    try:
+        with open(path, 'rb') as f:
+            summary = make_reader(f).get_summary()
+    except DAMAGE_ERRORS:
+        return None
+    return None if summary is None else summary.statistics
+
+
+def _flush_period(metadata_records) -> float | None:
+    """The recorder's flush_period [s] from its robbit record: at most this much of the
+    recording was still in memory when it was killed."""
+    for record in metadata_records:
+        if record.name == 'robbit':
+            try:
+                return float(json.loads(record.metadata.get('recorder', '{}'))['flush_period'])
+            except (ValueError, KeyError, TypeError):
+                return None
+    return None
+
+
+def _salvage_report(path, messages, used, chunk_bytes_per_message, metadata_records=()) -> dict:
+    """What a truncated file held and what it lost: the lost time (an incomplete chunk's span,
+    else up to the recorder's flush period after the last message) and, from the recorded
+    message rate, about how many messages that was."""
     size = os.path.getsize(path)
     lost = max(0, size - used)
+    times = [m.log_time for m in messages]
+    until = max(times, default=None)
+    span = (until - min(times)) * 1e-9 if times else 0.0
+    rate = (len(times) - 1) / span if span > 0 else None
+    time_lost, basis = None, None
+    partial = _partial_chunk_span(path, used) if lost else None
+    stats = _statistics(path) if has_footer(path) else None
+    if getattr(used, 'data_complete', False):
+        time_lost, basis = 0.0, 'data section complete'
+    elif stats is not None:
+        # A finished file whose scan stopped at a damaged record: its summary says what the
+        # data section held.
+        time_lost = max(0, stats.message_end_time - (until or stats.message_start_time)) * 1e-9
+        basis = 'damaged record'
+    elif partial is not None:
+        time_lost = max(0.0, (partial[1] - max(partial[0], until or partial[0])) * 1e-9)
+        basis = 'incomplete chunk'
+    else:
+        flush_period = _flush_period(metadata_records)
+        if flush_period is not None:
+            time_lost, basis = flush_period, 'up to the flush period'
+    if basis == 'damaged record':
+        estimate = max(0, stats.message_count - len(messages))
+    elif time_lost is not None and rate is not None:
+        estimate = round(time_lost * rate)
+    elif chunk_bytes_per_message:
+        # Without times: a rough count from the density of the recovered data.
+        estimate = round(lost / chunk_bytes_per_message)
+    else:
+        estimate = None
+    damaged = getattr(used, 'damaged', [])
+    if damaged:
+        damaged_time = sum(max(0, b - a) for a, b in damaged) * 1e-9
+        damaged_estimate = round(damaged_time * rate) if rate is not None else None
     return {
         'truncated': True,
+        'damaged_chunks': len(damaged),
+        'damaged_time_s': damaged_time if damaged else 0.0,
+        'damaged_messages_estimate': damaged_estimate if damaged else 0,
         'file_bytes': size,
         'bytes_lost': lost,
         'messages': len(messages),
-        # A rough count of what the lost bytes held, from the density of the recovered data.
-        'messages_lost_estimate': round(lost / chunk_bytes_per_message)
-        if chunk_bytes_per_message
-        else None,
-        'recovered_until_ns': max((m.log_time for m in messages), default=None),
+        'messages_lost_estimate': estimate,
+        'recovered_until_ns': until,
+        'time_lost_s': time_lost,
+        'time_lost_basis': basis,
+        'message_rate_hz': rate,
     }
+
+
+def describe_salvage(report: dict) -> str:
+    """One line on what a salvage read and lost (the report of read_bag(salvage=True) or of
+    salvage_file)."""
+    if not report.get('truncated') and not report.get('damaged_chunks'):
+        return f'complete: {report["messages"]} messages, nothing lost'
+    text = f'{report["messages"]} messages read'
+    until = report.get('recovered_until_ns')
+    if until is not None:
+        text += f' until t={until * 1e-9:.3f} s'
+    if report.get('damaged_chunks'):
+        estimate = report.get('damaged_messages_estimate')
+        text += (
+            f'; {report["damaged_chunks"]} damaged chunk(s) skipped: '
+            f'{report["damaged_time_s"]:.3f} s lost'
+            + (f', ~{estimate} messages' if estimate is not None else '')
+        )
+    time_lost, rate = report.get('time_lost_s'), report.get('message_rate_hz')
+    estimate, basis = report.get('messages_lost_estimate'), report.get('time_lost_basis')
+    if basis == 'damaged record':
+        return text + (
+            f'; stopped at a damaged record at byte {report["file_bytes"] - report["bytes_lost"]}'
+            f' of {report["file_bytes"]}: lost {time_lost:.3f} s after it, {estimate} messages '
+            "(the file's summary statistics)"
+        )
+    if not report.get('truncated'):
+        return text + '; the file was finished (footer present)'
+    if basis == 'data section complete':
+        text += '; no message lost at the end (the file was cut in its summary section)'
+    elif time_lost is not None:
+        if basis == 'up to the flush period':
+            text += f"; lost up to {time_lost:.3f} s after it (the recorder's flush period)"
+        else:
+            text += f'; lost {time_lost:.3f} s after it (the span of an incomplete chunk)'
+        if estimate is not None and rate is not None:
+            text += f', ~{estimate} messages at the recorded {rate:.0f} msg/s'
+    elif estimate is not None:
+        text += f'; lost ~{estimate} messages (estimated from the bytes lost)'
+    return text + f'; {report["bytes_lost"]} bytes of an incomplete record dropped'
+
+
+def _header(path: pathlib.Path):
+    """The file's Header record; BagError when the file ends before it is complete."""
+    with open(path, 'rb') as f:
+        for record, _end in iter_complete_records(f):
+            if isinstance(record, Header):
+                return record
+            break
+    raise BagError(
+        f'{path}: {os.path.getsize(path)} bytes, cut inside the MCAP header: nothing to salvage'
+    )
 
 
 def _read_stream(path: pathlib.Path, topics) -> Run:
@@ -447,8 +701,8 @@ def _read_stream(path: pathlib.Path, topics) -> Run:
             rows[topic].append((message.log_time, message.publish_time, message.data))
     metadata = {m.name: dict(m.metadata) for m in metadata_records}
     density = (used / len(messages)) if messages else None
-    run = Run(path, _finish(result, rows), metadata)
-    run.salvage = _salvage_report(path, messages, used, density)
+    run = Run(path, _finish_or_fail(path, result, rows), metadata)
+    run.salvage = _salvage_report(path, messages, used, density, metadata_records)
     return run
 
 
@@ -457,12 +711,11 @@ def salvage_file(src, dst, *, compression: str = 'zstd') -> dict:
     from mcap.writer import CompressionType, Writer
 
     src = _check(src)
+    if pathlib.Path(dst).resolve() == src.resolve():
+        raise BagError(f'{src}: salvage would overwrite its source; give another output')
     schemas, channels, messages, metadata_records, used = _scan(src)
-    header_profile, header_library = 'ros2', 'robbit_analysis salvage'
-    with open(src, 'rb') as f:
-        for record in StreamReader(f).records:
-            header_profile, header_library = record.profile, record.library
-            break
+    header = _header(src)
+    header_profile, header_library = header.profile, header.library
     compressions = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}
     with open(dst, 'wb') as out:
         writer = Writer(out, compression=compressions.get(compression, CompressionType.NONE))
@@ -491,7 +744,9 @@ def salvage_file(src, dst, *, compression: str = 'zstd') -> dict:
                 )
                 written += 1
         writer.finish()
-    report = _salvage_report(src, messages, used, used / len(messages) if messages else None)
+    report = _salvage_report(
+        src, messages, used, used / len(messages) if messages else None, metadata_records
+    )
     report['messages'] = written
     report['truncated'] = not has_footer(src)
     return report

@@ -30,7 +30,7 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 
-from robbit_analysis.bag import BagError, has_footer
+from robbit_analysis.bag import DAMAGE_ERRORS, BagError, check_mcap, has_footer
 
 CLOCK_TOPIC = '/clock'
 
@@ -60,10 +60,22 @@ def _message_class(type_name: str):
 
 
 def check_bag(path) -> None:
-    if not os.path.isfile(path):
-        raise BagError(f'{path}: no such bag')
+    """BagError saying what the file is unless it is a finished, readable MCAP bag."""
+    if os.path.isdir(path):
+        raise BagError(f'{path}: a directory; give the .mcap file')
+    check_mcap(path)  # missing, empty, text, other bytes
     if not has_footer(path):
-        raise BagError(f'{path}: truncated; rewrite it first (robbit_analysis.bag.salvage_file)')
+        raise BagError(
+            f'{path}: truncated (no MCAP footer: the recorder was killed); rewrite it first '
+            'with robbit_analysis.bag.salvage_file'
+        )
+    try:
+        with open(path, 'rb') as f:
+            summary = make_reader(f).get_summary()
+    except Exception as error:  # mcap raises McapError, struct.error, ... on damaged bytes
+        raise BagError(f'{path}: unreadable MCAP ({type(error).__name__}: {error})') from None
+    if summary is None:
+        raise BagError(f'{path}: no summary section (not written by a finished recorder)')
 
 
 class Player:
@@ -115,6 +127,17 @@ class Player:
         self.clock_pub.publish(msg)
 
     def play_once(self) -> None:
+        """One pass through the bag; BagError if its data turn out damaged on the way."""
+        try:
+            self._play_once()
+        except DAMAGE_ERRORS as error:
+            raise BagError(
+                f'{self.path}: damaged data after {self.published} messages '
+                f'({type(error).__name__}: {error}); rewrite it with '
+                'robbit_analysis.bag.salvage_file'
+            ) from None
+
+    def _play_once(self) -> None:
         start_wall = None
         start_log = None
         last_clock = None
