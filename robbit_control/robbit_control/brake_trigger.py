@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     QoSProfile,
@@ -281,6 +282,9 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
 
     def _apply_parameters(self, params) -> None:
         names = {param.name for param in params}
+        for param in params:
+            if param.name == 'enabled' and bool(param.value) != self.enabled:
+                self._set_enabled(bool(param.value), 'parameter enabled')
         if names & CYCLE_PARAMETERS:
             self.cycle.params = self._msi_params()
         if names & {'servo_engage_us', 'servo_release_us'}:
@@ -364,18 +368,31 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self._set_torque(0.0, stamp)
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response):
-        if request.data and not self.enabled:
+        response.message = self._set_enabled(bool(request.data), '~/enable')
+        response.success = True
+        # the parameter follows, so `ros2 param get ... enabled` tells the truth
+        self.set_parameters([Parameter('enabled', value=self.enabled)])
+        return response
+
+    def _set_enabled(self, enabled: bool, source: str) -> str:
+        """Start (a fresh stance) or stop (torque 0, brake released) the cycle; logs and
+        returns what happened, with the sim time and who asked."""
+        now = self._now()
+        if enabled == self.enabled:
+            message = f'cycle already {"enabled" if enabled else "disabled"} ({source})'
+        elif enabled:
             self.cycle.reset(keep_hops=True)
-        self.enabled = request.data
-        if not self.enabled:
+            self.enabled = True
+            message = f'cycle enabled by {source} at t={now:.3f} s: a fresh stance'
+        else:
+            self.enabled = False
             stamp = self.get_clock().now().to_msg()
             if self._brake:
                 self._set_brake(False, stamp)
             self._set_torque(0.0, stamp)
-        response.success = True
-        response.message = 'cycle enabled' if self.enabled else 'cycle disabled: torque 0'
-        self.get_logger().info(response.message)
-        return response
+            message = f'cycle disabled by {source} at t={now:.3f} s: torque 0, brake released'
+        self.get_logger().info(message)
+        return message
 
     def stop(self) -> None:
         """Torque 0 and brake released before the node goes (each step on its own)."""

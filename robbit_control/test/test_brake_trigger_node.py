@@ -170,11 +170,13 @@ def test_cycle_brakes_within_one_sample_and_holds_torque_off(ros_processes, test
 
 
 def test_disable_stops_the_cycle_and_enable_restarts_it(ros_processes, test_node):
-    start(ros_processes)
+    proc = start(ros_processes)
     rig = Rig(test_node)
     rig.connect()
     assert rig.step(T0, 0.0) == pytest.approx(TORQUE)
-    assert rig.call(rig.enable, SetBool.Request(data=False)).success
+    reply = rig.call(rig.enable, SetBool.Request(data=False))
+    assert reply.success and 'disabled by ~/enable at t=100.000 s' in reply.message
+    assert reply.message in proc.output()  # logged, with the sim time and who asked
     for k in range(1, 20):  # far above the trigger speed: nothing fires while disabled
         assert rig.step(T0 + k * DT, 200.0) == 0.0
     assert not rig.events and not any(engage for _, engage in rig.brakes)
@@ -182,6 +184,19 @@ def test_disable_stops_the_cycle_and_enable_restarts_it(ros_processes, test_node
     assert rig.step(T0 + 20 * DT, 1.0) == pytest.approx(TORQUE)
     rig.step(T0 + 21 * DT, 200.0)
     test_node.spin_until(lambda: rig.events, what='a brake after re-enabling')
+
+
+def test_enabled_parameter_stops_and_restarts_the_cycle(ros_processes, test_node):
+    proc = start(ros_processes)
+    rig = Rig(test_node)
+    rig.connect()
+    assert rig.step(T0, 0.0) == pytest.approx(TORQUE)
+    assert set_param(rig, 'enabled', False).successful
+    assert rig.step(T0 + DT, 1.0) == 0.0
+    assert 'cycle disabled by parameter enabled' in proc.output()
+    assert set_param(rig, 'enabled', True).successful
+    assert rig.step(T0 + 2 * DT, 1.0) == pytest.approx(TORQUE)
+    assert 'cycle enabled by parameter enabled' in proc.output()
 
 
 def test_stale_encoder_gives_torque_zero_until_samples_return(ros_processes, test_node):
@@ -206,7 +221,9 @@ def test_stale_encoder_gives_torque_zero_until_samples_return(ros_processes, tes
 
 
 def set_param(rig, name, value):
-    if isinstance(value, float):
+    if isinstance(value, bool):
+        pv = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    elif isinstance(value, float):
         pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
     else:
         pv = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
@@ -228,6 +245,9 @@ def test_set_parameters_rejects_impossible_combinations_with_a_reason(ros_proces
     assert not result.successful
     assert set_param(rig, 'torque', 0.2).successful
     assert rig.step(T0, 0.0) == pytest.approx(0.2)
+    # an integer for a double parameter, as `ros2 param set ... torque 0` sends it
+    assert set_param(rig, 'torque', 0).successful
+    assert rig.step(T0 + DT, 0.0) == 0.0
 
 
 def test_bad_start_up_values_stop_the_node_with_the_reason(ros_processes):

@@ -15,9 +15,13 @@ Layout (research/hardware_protocols.md §4.3)::
 
 The heading rows are found by content, not by line number (the Parent row is optional); only
 `Type == Rigid Body` columns with Rotation/Position components make a pose. Blank or NaN cells
-(occlusion) mark the frame invalid for that body. Positions are scaled to metres by `Length
-Units`; rotations must be quaternions. Axes stay as exported: `MotiveTake.world_track` maps a
-Y-up export (Motive's default) to the Z-up `world` frame (mocap_frames.y_up_to_z_up).
+(occlusion) mark the frame invalid for that body. Anything else that is not a finite number, a
+frame number that is not an integer, and times that do not increase are refused with a
+ValueError naming the file, the line and the column: an export that says one thing and holds
+another is damaged, and a replay of it would be wrong without a word. Positions are scaled to
+metres by `Length Units`; rotations must be quaternions. Axes stay as exported:
+`MotiveTake.world_track` maps a Y-up export (Motive's default) to the Z-up `world` frame
+(mocap_frames.y_up_to_z_up).
 
 `write_motive_csv` writes the same layout from world-frame poses; the tests use it to make a
 small export of their own.
@@ -59,6 +63,7 @@ class MotiveTake:
     info: dict[str, str]
     length_scale: float
     rigid_bodies: dict[str, RigidBodyTrack] = field(default_factory=dict)
+    source: str = ''  # the file it was read from (for messages)
 
     @property
     def format_version(self) -> str:
@@ -69,7 +74,16 @@ class MotiveTake:
         """Export frame rate [Hz] (capture rate if the export rate is missing; 0 if neither)."""
         for key in ('Export Frame Rate', 'Capture Frame Rate'):
             if key in self.info:
-                return float(self.info[key])
+                try:
+                    rate = float(self.info[key])
+                except ValueError:
+                    rate = math.nan
+                if not (math.isfinite(rate) and rate >= 0):
+                    raise ValueError(
+                        f'{self.source or "export"}: line 1: {key} {self.info[key]!r} is not a '
+                        'frame rate [Hz]'
+                    )
+                return rate
         return 0.0
 
     def body(self, name: str = '') -> RigidBodyTrack:
@@ -122,14 +136,40 @@ def _length_scale(info: Mapping[str, str], length_unit: str) -> float:
     return LENGTH_UNITS[key]
 
 
-def _number(cell: str) -> float:
+def _number(cell: str) -> float | None:
+    """A cell's value: NaN for a blank or NaN cell (occlusion), None if it is no number."""
     cell = cell.strip()
     if not cell:
         return math.nan
     try:
-        return float(cell)
+        value = float(cell)
     except ValueError:
-        return math.nan
+        return None
+    if math.isinf(value):
+        return None
+    return value
+
+
+def _read_rows(path) -> tuple[list[list[str]], list[int]]:
+    """The CSV rows and the file line each starts on; ValueError naming the file if it is
+    not UTF-8 text or not CSV."""
+    rows, lines = [], []
+    try:
+        with open(path, newline='', encoding='utf-8-sig') as handle:
+            reader = csv.reader(handle)
+            line = 1
+            for row in reader:
+                rows.append(row)
+                lines.append(line)
+                line = reader.line_num + 1
+    except UnicodeDecodeError as error:
+        raise ValueError(
+            f'{path}: not a text file (byte {error.start}: {error.reason}); a Motive CSV '
+            'export is UTF-8 text'
+        ) from None
+    except csv.Error as error:
+        raise ValueError(f'{path}: line {line}: not CSV ({error})') from None
+    return rows, lines
 
 
 def read_motive_csv(path: str | os.PathLike, length_unit: str = '') -> MotiveTake:
@@ -137,17 +177,23 @@ def read_motive_csv(path: str | os.PathLike, length_unit: str = '') -> MotiveTak
 
     Raises ValueError with the reason when the file is not a usable export.
     """
-    with open(path, newline='', encoding='utf-8-sig') as handle:
-        rows = list(csv.reader(handle))
-    if not rows or not rows[0] or rows[0][0].strip() != 'Format Version':
-        raise ValueError(f'{path}: not a Motive CSV export (no "Format Version" header line)')
+    rows, lines = _read_rows(path)
+    if not rows:
+        raise ValueError(f'{path}: empty file, not a Motive CSV export')
+    if not rows[0] or rows[0][0].strip() != 'Format Version':
+        raise ValueError(
+            f'{path}: not a Motive CSV export (line 1 is not the "Format Version" header line)'
+        )
     info = _header_info(rows[0])
     rotation_type = info.get('Rotation Type', 'Quaternion')
     if rotation_type.lower() != 'quaternion':
         raise ValueError(
             f'{path}: Rotation Type is {rotation_type!r}; export with Rotation Type Quaternion'
         )
-    scale = _length_scale(info, length_unit)
+    try:
+        scale = _length_scale(info, length_unit)
+    except ValueError as error:
+        raise ValueError(f'{path}: {error}') from None
 
     headings: dict[str, list[str]] = {}
     axis_row = None
@@ -179,14 +225,45 @@ def read_motive_csv(path: str | os.PathLike, length_unit: str = '') -> MotiveTak
         columns.setdefault(name, {'Rotation': {}, 'Position': {}})[component][axis] = j
         ids.setdefault(name, cell(headings.get('ID', []), j))
 
-    data = [row for row in rows[axis_row + 1 :] if row and row[0].strip()]
+    data, data_lines = [], []
+    for row, line in zip(rows[axis_row + 1 :], lines[axis_row + 1 :], strict=True):
+        if row and row[0].strip():
+            data.append(row)
+            data_lines.append(line)
     n = len(data)
-    frames = np.array([int(float(row[0])) for row in data], dtype=np.int64)
-    times = np.array([_number(row[1]) if len(row) > 1 else math.nan for row in data])
-    if np.isnan(times).any():
-        raise ValueError(f'{path}: a data row has no time')
+    frames = np.zeros(n, dtype=np.int64)
+    times = np.zeros(n)
+    for i, (row, line) in enumerate(zip(data, data_lines, strict=True)):
+        frame = _number(row[0])
+        if frame is None or not math.isfinite(frame) or frame != int(frame):
+            raise ValueError(
+                f'{path}: line {line}: frame number {row[0].strip()!r} is not an integer'
+            )
+        time = _number(row[1]) if len(row) > 1 else math.nan
+        if time is None or not math.isfinite(time):
+            cell_text = row[1].strip() if len(row) > 1 else ''
+            raise ValueError(f'{path}: line {line}: time {cell_text!r} is not a number [s]')
+        if i and time <= times[i - 1]:
+            raise ValueError(
+                f'{path}: line {line}: time {time:g} s does not come after {times[i - 1]:g} s '
+                f'(line {data_lines[i - 1]}): times must increase'
+            )
+        frames[i], times[i] = int(frame), time
 
-    take = MotiveTake(info=info, length_scale=scale)
+    def numbers(row: list[str], line: int, cols: list[int], name: str, what: str) -> list:
+        values = []
+        for j in cols:
+            value = _number(row[j]) if j < len(row) else math.nan
+            if value is None:
+                raise ValueError(
+                    f'{path}: line {line}, column {j + 1} ({name} {what} '
+                    f'{axes[j]}): {row[j].strip()!r} is not a number'
+                )
+            values.append(value)
+        return values
+
+    take = MotiveTake(info=info, length_scale=scale, source=os.fspath(path))
+    take.frame_rate  # noqa: B018 - a frame rate that is no number is refused here, named
     for name, parts in columns.items():
         rot, pos = parts['Rotation'], parts['Position']
         if set(rot) != {'X', 'Y', 'Z', 'W'} or set(pos) != {'X', 'Y', 'Z'}:
@@ -195,9 +272,9 @@ def read_motive_csv(path: str | os.PathLike, length_unit: str = '') -> MotiveTak
         pos_cols = [pos[a] for a in 'XYZ']
         quaternions = np.full((n, 4), np.nan)
         positions = np.full((n, 3), np.nan)
-        for i, row in enumerate(data):
-            quaternions[i] = [_number(row[j]) if j < len(row) else math.nan for j in rot_cols]
-            positions[i] = [_number(row[j]) if j < len(row) else math.nan for j in pos_cols]
+        for i, (row, line) in enumerate(zip(data, data_lines, strict=True)):
+            quaternions[i] = numbers(row, line, rot_cols, name, 'Rotation')
+            positions[i] = numbers(row, line, pos_cols, name, 'Position')
         positions *= scale
         valid = ~(np.isnan(quaternions).any(axis=1) | np.isnan(positions).any(axis=1))
         norms = np.linalg.norm(np.where(valid[:, None], quaternions, 1.0), axis=1)
