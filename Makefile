@@ -17,18 +17,24 @@ ACTIVATE := source $(WS)/activate.sh
 DEMO_SECONDS ?= 20
 PYTEST_ARGS ?=
 
-.PHONY: help setup demo test lint format bench lock clean distclean
+.PHONY: help setup system-deps demo test lint format bench lock clean distclean
 
 help:
 	@echo "make demo    set up if needed, run the simulated robot for $(DEMO_SECONDS) s, record and analyse it"
 	@echo "make test    set up if needed, lint (ruff, hadolint) and run the whole test suite"
 	@echo "make setup   create .venv (ROS 2 Jazzy wheels, pinned) and build $(WS) with colcon"
+	@echo "make system-deps  apt-get the firmware toolchain (arduino-builder, simavr) if missing, as root"
 	@echo "make bench   print the benchmark figures"
 	@echo "make format  ruff format + ruff check --fix"
 	@echo "make lock    re-pin requirements.lock from requirements.in"
 	@echo "make clean   remove build outputs ($(WS)/build install log); distclean also .venv"
 
-setup: $(BUILD_STAMP)
+setup: system-deps $(BUILD_STAMP)
+
+# The brake firmware's toolchain (tests/test_firmware.py): installed when missing and root,
+# else a one-line hint (the firmware tests then skip with that reason).
+system-deps:
+	@tools/install_system_deps.sh
 
 # A fresh venv whenever it is missing or requirements.lock changed.
 $(VENV_STAMP): requirements.lock tools/setup_venv.sh tools/fix_wheel_cmake_exports.py

@@ -13,6 +13,7 @@
   <exec_depend>robbit_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-serial</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>  <!-- params.check_params_file -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -25,15 +25,21 @@
  *
  * The loop never blocks: no delay(), no Serial.parseInt()/readString() (they wait up to
  * Serial.setTimeout(), 1000 ms by default). Bytes are collected as they arrive; a complete
- * line is parsed and answered in the same loop() pass. The Servo library refreshes the pulse
- * every 20 ms from a timer interrupt, so a new width takes effect at the next servo frame.
+ * line is parsed and answered in the same loop() pass.
  *
- * Calibrate ENGAGE_US / RELEASE_US on the robot (docs/hardware.md). The Servo library's
- * default endpoints (544/2400 us) overdrive a Parallax servo, hence attach(pin, min, max).
+ * Pulse: Timer1 makes it in hardware on OC1A (pin 9 of an Uno/ATmega328P), fast PWM with a
+ * 20 ms frame (TOP = ICR1) and 0.5 us steps at 16 MHz; OCR1A is double-buffered, so a new
+ * width takes effect at the next servo frame and a pulse is never cut. No library is needed
+ * (the Servo library makes the same pulse from a Timer1 interrupt, with jitter from the
+ * serial interrupt, and is not in Debian's arduino-core-avr): the sketch builds with the
+ * Arduino AVR core alone (tests/test_firmware.py builds it and runs it in simavr).
+ *
+ * Calibrate ENGAGE_US / RELEASE_US on the robot (docs/hardware.md); the width is clamped to
+ * PULSE_MIN_US..PULSE_MAX_US, inside what a Parallax servo takes.
  * The same grammar is emulated by robbit_sim/emulators/arduino_emulator.py.
  */
 
-#include <Servo.h>
+#include <Arduino.h>
 
 static const char VERSION[] = "1.0";
 static const uint8_t SERVO_PIN = 9;
@@ -42,8 +48,9 @@ static const int PULSE_MAX_US = 2000;
 static const int ENGAGE_US = 1900;      // plate in the pin gap (calibrate)
 static const int RELEASE_US = 1100;     // plate clear of the pins (calibrate); the safe state
 static const uint8_t LINE_MAX = 31;
+static const uint16_t TICKS_PER_US = F_CPU / 8000000UL;  // Timer1 prescaler 8
+static const uint16_t FRAME_US = 20000;                   // servo frame (50 Hz)
 
-Servo servo;
 char line[LINE_MAX + 1];
 uint8_t lineLength = 0;
 bool lineOverflow = false;
@@ -59,7 +66,17 @@ static void setPulse(int us) {
   if (us < PULSE_MIN_US) us = PULSE_MIN_US;
   if (us > PULSE_MAX_US) us = PULSE_MAX_US;
   pulseUs = us;
-  servo.writeMicroseconds(us);
+  // high for OCR1A + 1 ticks; a 16-bit write, taken over at the start of the next frame
+  OCR1A = (uint16_t)us * TICKS_PER_US - 1;
+}
+
+// Timer1 fast PWM (mode 14, TOP = ICR1), non-inverting on OC1A = pin 9, prescaler 8.
+static void servoBegin() {
+  setPulse(RELEASE_US);                 // the width is set before the output is enabled
+  ICR1 = FRAME_US * TICKS_PER_US - 1;
+  TCCR1A = _BV(COM1A1) | _BV(WGM11);
+  TCCR1B = _BV(WGM13) | _BV(WGM12) | _BV(CS11);
+  pinMode(SERVO_PIN, OUTPUT);
 }
 
 // Parse a decimal number of at most 5 digits; false if the token is not one.
@@ -130,9 +147,8 @@ static void handleLine(char *text) {
 }
 
 void setup() {
+  servoBegin();                         // safe state (released) before anything else
   Serial.begin(115200);
-  servo.attach(SERVO_PIN, PULSE_MIN_US, PULSE_MAX_US);
-  setPulse(RELEASE_US);                 // safe state before anything else
   Serial.print(F("READY robbit-brake "));
   Serial.print(VERSION);
   Serial.print(' ');
