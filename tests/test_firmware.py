@@ -103,9 +103,11 @@ def firmware_elf(tmp_path_factory) -> pathlib.Path:
 
 
 def test_firmware_builds_for_the_uno(firmware_elf):
-    size = subprocess.run(
-        ['avr-size', str(firmware_elf)], capture_output=True, text=True, check=True
-    ).stdout.split('\n')[1].split()
+    size = (
+        subprocess.run(['avr-size', str(firmware_elf)], capture_output=True, text=True, check=True)
+        .stdout.split('\n')[1]
+        .split()
+    )
     text, data, bss = (int(v) for v in size[:3])
     assert text + data <= 32256  # Uno flash minus the Optiboot bootloader
     assert data + bss <= 2048 - 512  # RAM, with room left for the stack
