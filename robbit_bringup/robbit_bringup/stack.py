@@ -314,6 +314,12 @@ def run(args) -> int:
     config = args.config or default_config()
     if not pathlib.Path(config).is_file():
         raise StackError(f'parameter file {config} does not exist')
+    from robbit_control.params import StartupError, check_params_file
+
+    try:
+        check_params_file(config)  # before any node starts: one line instead of one per node
+    except StartupError as error:
+        raise StackError(str(error)) from None
     name = args.name or time.strftime('%Y%m%d-%H%M%S')
     args.runs_dir.mkdir(parents=True, exist_ok=True)
     log_dir = args.runs_dir / f'{name}.logs'
@@ -362,6 +368,8 @@ def run(args) -> int:
     children: list[Child] = []
     died: list[tuple[str, int]] = []
     summary = None
+    sim_start = None
+    bag_existed = bag is not None and bag.exists()
     try:
         sim = nodes[-1]
         # Everything but the sim first: when the clock starts, every subscriber is matched.
@@ -432,6 +440,8 @@ def run(args) -> int:
             if not was_running and child.name not in dict(died):
                 died.append((child.name, codes[child.name]))
         monitor.close()
+        if bag is not None and sim_start is None and not bag_existed:
+            _discard_unstarted_bag(bag)
     for child in children:
         if child.problems > ECHO_PROBLEMS:
             print(
@@ -451,6 +461,16 @@ def run(args) -> int:
         if args.summary_json:
             args.summary_json.write_text(json.dumps(summary, indent=2))
     return 1 if (died or failed or summary is None) else 0
+
+
+def _discard_unstarted_bag(bag: pathlib.Path) -> None:
+    """A run whose sim clock never moved recorded nothing of a run: its bag (the recorder's
+    header and metadata, ~20 KB) would only be mistaken for one. Removed, and said so."""
+    try:
+        bag.unlink()
+    except FileNotFoundError:
+        return
+    print(f'stack: removed {bag}: the run never started')
 
 
 def _probe_serial_links(monitor):
