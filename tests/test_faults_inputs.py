@@ -312,3 +312,29 @@ def test_every_node_refuses_an_unknown_parameter(tmp_path, package, executable):
     assert f"{executable}: unknown parameter 'nosuchparam'" in line
     assert 'Traceback' not in out.stdout + out.stderr
     assert not (tmp_path / 'r.mcap').exists()  # the recorder checks before it opens a bag
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('fault', ['unknown parameter', 'bare string config', 'integer torque'])
+def test_stack_shows_why_a_node_did_not_start_and_leaves_no_bag(tmp_path, fault):
+    args = ['--duration', '1', '--runs-dir', str(tmp_path), '--name', 'run']
+    if fault == 'unknown parameter':
+        args += ['-p', 'brake_trigger:nosuchparam:=1']
+        shown = "unknown parameter 'nosuchparam'"
+    elif fault == 'bare string config':
+        config = tmp_path / 'bare.yaml'
+        config.write_text('"just a string"\n')
+        args += ['--config', str(config)]
+        shown = 'holds no parameters'
+    else:  # an integer literal for a double is accepted, then its range is checked
+        args += ['-p', 'brake_trigger:torque:=-5']
+        shown = 'parameter torque = -5.0 refused'
+    stack = resolve_executable('robbit_bringup', 'stack')
+    out = subprocess.run([str(stack), *args], capture_output=True, text=True, timeout=180)
+    assert out.returncode == 1
+    assert shown in out.stdout + out.stderr, out.stdout[-3000:] + out.stderr[-2000:]
+    assert not (tmp_path / 'run.mcap').exists()
+    if fault == 'bare string config':  # refused before any node starts
+        assert 'started' not in out.stdout + out.stderr
+    else:
+        assert 'the run never started' in out.stdout
