@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     QoSProfile,
@@ -31,10 +31,17 @@ from std_srvs.srv import SetBool
 
 from robbit_control.driver_main import run_driver, safe_steps
 from robbit_control.heartbeat import ChangeOrHeartbeat
-from robbit_control.links import PULSE_MAX_US, PULSE_MIN_US, SERVO_LINKS, make_servo_link
+from robbit_control.links import (
+    PULSE_MAX_US,
+    PULSE_MIN_US,
+    SERVO_LINK_PARAMETERS,
+    SERVO_LINKS,
+    make_servo_link,
+    unused_parameters,
+)
 from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
 from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
-from robbit_control.params import check_choices, declare, pending
+from robbit_control.params import RobbitNode, check_choices, declare, pending
 from robbit_control.polled import SAMPLE_READER_QOS
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
@@ -66,7 +73,7 @@ def _stamp_seconds(stamp) -> float:
 NODE_NAME = 'brake_trigger'
 
 
-class BrakeTrigger(CountedPublishers, Node):
+class BrakeTrigger(CountedPublishers, RobbitNode):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -84,6 +91,9 @@ class BrakeTrigger(CountedPublishers, Node):
         self.brake_pub = self.create_publisher(BrakeCommand, 'brake/command', COMMAND_QOS)
         self.event_pub = self.create_publisher(BrakeEvent, 'brake/events', EVENT_QOS)
         value = self.get_parameter
+        self.accept_unused_parameters(
+            unused_parameters(SERVO_LINK_PARAMETERS, value('servo_link').value)
+        )
         self.servo = make_servo_link(
             value('servo_link').value,
             self,
@@ -285,6 +295,9 @@ class BrakeTrigger(CountedPublishers, Node):
 
     def _apply_parameters(self, params) -> None:
         names = {param.name for param in params}
+        for param in params:
+            if param.name == 'enabled' and bool(param.value) != self.enabled:
+                self._set_enabled(bool(param.value), 'parameter enabled')
         if names & CYCLE_PARAMETERS:
             self.cycle.params = self._msi_params()
         if 'setpoint_heartbeat' in names:
@@ -380,18 +393,31 @@ class BrakeTrigger(CountedPublishers, Node):
         self._set_torque(0.0, stamp)
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response):
-        if request.data and not self.enabled:
+        response.message = self._set_enabled(bool(request.data), '~/enable')
+        response.success = True
+        # the parameter follows, so `ros2 param get ... enabled` tells the truth
+        self.set_parameters([Parameter('enabled', value=self.enabled)])
+        return response
+
+    def _set_enabled(self, enabled: bool, source: str) -> str:
+        """Start (a fresh stance) or stop (torque 0, brake released) the cycle; logs and
+        returns what happened, with the sim time and who asked."""
+        now = self._now()
+        if enabled == self.enabled:
+            message = f'cycle already {"enabled" if enabled else "disabled"} ({source})'
+        elif enabled:
             self.cycle.reset(keep_hops=True)
-        self.enabled = request.data
-        if not self.enabled:
+            self.enabled = True
+            message = f'cycle enabled by {source} at t={now:.3f} s: a fresh stance'
+        else:
+            self.enabled = False
             stamp = self.get_clock().now().to_msg()
             if self._brake:
                 self._set_brake(False, stamp)
             self._set_torque(0.0, stamp)
-        response.success = True
-        response.message = 'cycle enabled' if self.enabled else 'cycle disabled: torque 0'
-        self.get_logger().info(response.message)
-        return response
+            message = f'cycle disabled by {source} at t={now:.3f} s: torque 0, brake released'
+        self.get_logger().info(message)
+        return message
 
     def stop(self) -> None:
         """Torque 0 and brake released before the node goes (each step on its own)."""
