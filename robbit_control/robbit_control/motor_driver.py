@@ -64,7 +64,8 @@ class MotorDriver(CountedPublishers, RobbitNode):
             MotorCommand,
             'motor/torque_setpoint',
             self._on_setpoint,
-            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
+            # every setpoint in order (depth 1 could replace one not yet taken)
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
         )
         # Both timers run on the node clock: sim time when use_sim_time is true.
         self.create_timer(1.0 / self.get_parameter('state_rate').value, self._publish_state)

@@ -22,6 +22,7 @@ from rclpy.qos import (
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
+from robbit_control.polled import SAMPLE_READER_QOS
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, HwServoCommand, MotorCommand
 
 pytestmark = pytest.mark.ros
@@ -124,9 +125,9 @@ class Rig:
 
 
 def start(ros_processes, **params):
-    return ros_processes(
-        'robbit_control', 'brake_trigger', NS_ARGS, params={'use_sim_time': True, **params}
-    )
+    # a setpoint for every sample (the lockstep contract): the rig steps sample by sample
+    params = {'use_sim_time': True, 'setpoint_heartbeat': 0.0, **params}
+    return ros_processes('robbit_control', 'brake_trigger', NS_ARGS, params=params)
 
 
 def test_cycle_brakes_within_one_sample_and_holds_torque_off(ros_processes, test_node):
@@ -254,3 +255,37 @@ def test_bad_start_up_values_stop_the_node_with_the_reason(ros_processes):
     proc = start(ros_processes, hold_time=0.05, release_delay=0.08)
     assert proc.proc.wait(30) != 0
     assert 'brake still locks' in proc.output()
+
+
+def test_setpoints_go_out_on_change_and_with_the_heartbeat(ros_processes, test_node):
+    """setpoint_heartbeat 0.02: a steady torque goes out every 20 ms, a change at once."""
+    start(ros_processes, setpoint_heartbeat=0.02)
+    rig = Rig(test_node)
+    # a burst of 61 samples: a writer history that holds them all (best effort, as the driver)
+    rig.encoder = test_node.node.create_publisher(EncoderState, 'encoder', SAMPLE_READER_QOS)
+    rig.connect()
+    # charging at a speed far below the limit: the same torque at every sample (the first
+    # one through the rig's retries, so the best-effort path is up before the burst)
+    assert rig.step(T0, 1.0) == pytest.approx(TORQUE)
+    for k in range(1, 61):
+        rig.tick(T0 + k * DT)
+        msg = EncoderState()
+        msg.header.stamp = to_time(T0 + k * DT)
+        msg.velocity = 1.0
+        rig.encoder.publish(msg)
+    test_node.spin_until(
+        lambda: round(T0 + 60 * DT, 6) in rig.setpoints, what='the 60 ms heartbeat'
+    )
+    sent = sorted(rig.setpoints)
+    # the first sample, then every 20 ms of sample time: 0, 20, 40, 60 ms
+    assert sent == [round(T0 + k * DT, 6) for k in (0, 20, 40, 60)], sent
+    assert all(rig.setpoints[t] == pytest.approx(TORQUE) for t in sent)
+    # a change goes out with the sample that caused it: the brake fires at 200 rad/s
+    t_fire = T0 + 61 * DT
+    rig.tick(t_fire)
+    msg = EncoderState()
+    msg.header.stamp = to_time(t_fire)
+    msg.velocity = 200.0
+    rig.encoder.publish(msg)
+    test_node.spin_until(lambda: round(t_fire, 6) in rig.setpoints, what='the changed setpoint')
+    assert rig.setpoints[round(t_fire, 6)] == 0.0

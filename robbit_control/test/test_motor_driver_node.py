@@ -108,12 +108,49 @@ class Rig:
 @pytest.fixture
 def rig(ros_processes, test_node):
     rig = Rig(test_node)
+    # a hw command for every setpoint (the lockstep contract): the rig counts them one by one
     rig.proc = ros_processes(
-        'robbit_control', 'motor_driver', NS_ARGS, params={'use_sim_time': True}
+        'robbit_control',
+        'motor_driver',
+        NS_ARGS,
+        params={'use_sim_time': True, 'command_heartbeat': 0.0},
     )
     rig.connect()
     rig.step()
     return rig
+
+
+def test_current_goes_out_on_change_and_with_the_heartbeat(ros_processes, test_node):
+    """command_heartbeat 0.02: a steady current every 20 ms of setpoint time, a change at once."""
+    rig = Rig(test_node)
+    rig.proc = ros_processes(
+        'robbit_control',
+        'motor_driver',
+        NS_ARGS,
+        params={'use_sim_time': True, 'command_heartbeat': 0.02},
+    )
+    rig.connect()
+    rig.step()
+    start = rig.t
+    assert rig.send(0.16) == 1248  # the first (waited for: the reliable path is up)
+    for k in range(5, 41, 5):  # one setpoint per 5 ms (8: within the reader's depth)
+        msg = MotorCommand()
+        msg.header.stamp = to_time(start + k * DT)
+        msg.torque = 0.16
+        rig.setpoint.publish(msg)
+    last = round(start + 40 * DT, 6)
+    test_node.spin_until(
+        lambda: any(round(t, 6) == last for t, _ in rig.commands), what='the 40 ms heartbeat'
+    )
+    stamps = [round(t, 6) for t, _ in rig.commands]
+    assert stamps == [round(start + k * DT, 6) for k in (0, 20, 40)], stamps
+    assert all(current == 1248 for _, current in rig.commands)
+    msg = MotorCommand()
+    msg.header.stamp = to_time(start + 41 * DT)
+    msg.torque = 0.0  # a change: out at once
+    rig.setpoint.publish(msg)
+    test_node.spin_until(lambda: rig.commands[-1][1] == 0, what='the changed current')
+    assert round(rig.commands[-1][0], 6) == round(start + 41 * DT, 6)
 
 
 def test_device_units_for_a_known_torque_and_encoder_in_si(rig):

@@ -65,6 +65,7 @@ from .sim_params import (
     defaults,
 )
 
+_SENT_MASK = 4095  # feedback send times kept for the latency of the commands answering them
 _SERVICE_POLL = 0.05  # [s] wall time between executor passes (services, parameters)
 
 
@@ -147,6 +148,10 @@ class SimNode(CountedPublishers, RobbitNode):
         self._anchor = None  # (wall, sim ns) of realtime pacing
         self._next_service_poll = 0.0
         self._feedback_msg = HwMotorFeedback()
+        # wall time (system clock, as rmw's receive stamps) each feedback sample went out
+        self._sent_index = [-1] * (_SENT_MASK + 1)
+        self._sent_wall = [0] * (_SENT_MASK + 1)
+        self.servo_latencies: list[float] = []  # [ms]
         self._state_msg = RobotState()
         self.get_logger().info(
             f'sim_node: pacing {self._values["pacing"]}'
@@ -268,6 +273,8 @@ class SimNode(CountedPublishers, RobbitNode):
         fb.current_ma = int(current)
         fb.statusword = int(statusword)
         self.feedback_pub.publish(fb)
+        slot = k & _SENT_MASK
+        self._sent_index[slot], self._sent_wall[slot] = k, time.time_ns()
         if k % self._state_every == 0:
             s = hw.state()
             msg = self._state_msg
@@ -361,7 +368,33 @@ class SimNode(CountedPublishers, RobbitNode):
                     taken = sub.handle.take_message(sub.msg_type, sub.raw)
                 if taken is None:
                     break
+                if sub is self.servo_sub:
+                    self._time_servo_command(taken[0], taken[1])
                 sub.callback(taken[0])
+
+    def _time_servo_command(self, msg, info) -> None:
+        """Wall time from the feedback sample a servo command answers to its arrival here."""
+        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        k, rest = divmod(stamp, self.hw.period_ns)
+        received = info.get('received_timestamp') or 0
+        slot = k & _SENT_MASK
+        if rest == 0 and received and self._sent_index[slot] == k:
+            self.servo_latencies.append((received - self._sent_wall[slot]) * 1e-6)
+
+    def latency_summary(self) -> str:
+        """'servo command latency ...: p50 x ms, p99 y ms ...' or '' before any brake."""
+        values = sorted(self.servo_latencies)
+        if not values:
+            return ''
+
+        def pct(q):
+            return values[min(len(values) - 1, round(q * (len(values) - 1)))]
+
+        return (
+            'servo command latency (feedback sample out -> hw/servo/command in, wall): '
+            f'p50 {pct(0.5):.2f} ms, p99 {pct(0.99):.2f} ms, max {values[-1]:.2f} ms over '
+            f'{len(values)} commands'
+        )
 
     def _poll(self, executor) -> None:
         """Take waiting commands without a wait set; the executor only every few ms.
@@ -471,6 +504,8 @@ def main(args=None) -> None:
     finally:
         if node is not None:
             node._log_rtf(final=True)
+            if node.latency_summary():
+                node.get_logger().info(node.latency_summary())
             node.destroy_node()
         rclpy.try_shutdown()
 
