@@ -27,6 +27,7 @@ import json
 import os
 import pathlib
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
@@ -91,33 +92,33 @@ def _resolve(types: dict, field_type: str, package: str) -> str | None:
     return None
 
 
-def fixed_layout(type_name: str, schema_text: str, sample: bytes):
-    """{field path: (offset, dtype)} of a CDR message laid out like `sample`, or None.
+def cdr_layout(type_name: str, schema_text: str, sample: bytes):
+    """(layout, guards) of a CDR message laid out like `sample`, or None.
 
-    Only for messages of scalar fields plus at most one string (e.g. header.frame_id): then
-    every message of the same length has the same offsets, and fields are read for all
-    messages at once with numpy. CDR aligns each primitive to its size, counted from the end
-    of the 4-byte encapsulation header.
+    layout: {field path: (offset, dtype)} of every scalar field; guards: [(offset, bytes)]
+    that another message must share with `sample` (the encapsulation header and the length
+    of every string) for the layout to hold for it too, besides the same size. Only for
+    messages of scalars and strings (no arrays, sequences, bounded or wide strings). CDR
+    aligns each primitive to its size, counted from the end of the 4-byte encapsulation header.
     """
     types = parse_ros2msg(type_name, schema_text)
     if len(sample) < 4 or not sample[1] & 1:
         return None  # big-endian or empty: use the decoder
-    layout, strings = {}, 0
+    layout, guards = {}, [(0, bytes(sample[:2]))]
     pos = 4
 
     def walk(tname: str, prefix: str) -> bool:
-        nonlocal pos, strings
+        nonlocal pos
         package = tname.split('/')[0]
         for ftype, fname in types[tname]:
             if '[' in ftype or '<' in ftype:
                 return False  # arrays, sequences, bounded strings
             if ftype in ('string', 'wstring'):
-                strings += 1
                 pos = 4 + (-(-(pos - 4) // 4)) * 4
-                if ftype == 'wstring' or strings > 1 or pos + 4 > len(sample):
+                if ftype == 'wstring' or pos + 4 > len(sample):
                     return False
-                length = int.from_bytes(sample[pos : pos + 4], 'little')
-                pos += 4 + length
+                guards.append((pos, bytes(sample[pos : pos + 4])))
+                pos += 4 + int.from_bytes(sample[pos : pos + 4], 'little')
                 continue
             if ftype in _PRIMITIVE_DTYPES:
                 dtype = np.dtype(_PRIMITIVE_DTYPES[ftype]).newbyteorder('<')
@@ -132,7 +133,20 @@ def fixed_layout(type_name: str, schema_text: str, sample: bytes):
 
     if not walk(type_name, '') or pos > len(sample):
         return None
-    return layout
+    return layout, guards
+
+
+def fixed_layout(type_name: str, schema_text: str, sample: bytes):
+    """{field path: (offset, dtype)} of a CDR message laid out like `sample`, or None.
+
+    Only for messages of scalar fields plus at most one string (e.g. header.frame_id): then
+    every message of the same length has the same offsets, and fields are read for all
+    messages at once with numpy.
+    """
+    found = cdr_layout(type_name, schema_text, sample)
+    if found is None or len(found[1]) > 2:  # the header guard plus at most one string
+        return None
+    return found[0]
 
 
 @dataclass
@@ -498,8 +512,35 @@ def salvage_file(src, dst, *, compression: str = 'zstd') -> dict:
 
 
 # --- streaming columns (long bags) -------------------------------------------------------
+#
+# A bag is read chunk by chunk through its chunk and message indexes, and each wanted field is
+# gathered with numpy straight from the decompressed chunk into a growing column: no Python
+# object per message. (mcap's SeekingReader.iter_messages(log_time_order=False) queues every
+# message of the file before it yields the first: 3 GB for an hour's bag.)
 
-STREAM_BATCH = 4096  # messages of one topic converted to columns at a time
+_OP_MESSAGE, _OP_MESSAGE_INDEX = 0x05, 0x07
+_MESSAGE_PREFIX = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel, sequence, log, publish
+
+
+class _Growing:
+    """A 1-D numpy array appended to in blocks; capacity doubles (np.empty: the untouched
+    tail of a generous first capacity costs no resident memory)."""
+
+    def __init__(self, dtype, capacity: int = 0):
+        self.data = np.empty(max(capacity, 1024), dtype)
+        self.n = 0
+
+    def extend(self, values: np.ndarray) -> None:
+        end = self.n + len(values)
+        if end > len(self.data):
+            grown = np.empty(max(end, 2 * len(self.data)), self.data.dtype)
+            grown[: self.n] = self.data[: self.n]
+            self.data = grown
+        self.data[self.n : end] = values
+        self.n = end
+
+    def array(self) -> np.ndarray:
+        return self.data if self.n == len(self.data) else self.data[: self.n].copy()
 
 
 class ColumnTopic:
@@ -507,9 +548,13 @@ class ColumnTopic:
     ``stamp_ns``, ``log_time_ns`` and the asked-for fields via ``field(path)``, like TopicData.
     """
 
-    def __init__(self, name: str, type_name: str, fields: tuple[str, ...]):
-        self.name, self.type, self.fields = name, type_name, fields
-        self._parts: dict[str, list[np.ndarray]] = {f: [] for f in (*fields, '_stamp', '_log')}
+    def __init__(self, name: str, type_name: str, fields: tuple[str, ...], schema, capacity=0):
+        self.name, self.type, self.fields, self.schema = name, type_name, fields, schema
+        self._log = _Growing(np.int64, capacity)
+        self._stamp = _Growing(np.int64, capacity)
+        self._columns = {f: _Growing(float, capacity) for f in fields}
+        self._layouts: dict[int, tuple | None] = {}  # by message size
+        self._decoder = None
         self.columns: dict[str, np.ndarray] = {}
         self.stamp_ns = np.zeros(0, np.int64)
         self.log_time_ns = np.zeros(0, np.int64)
@@ -524,73 +569,171 @@ class ColumnTopic:
     def field(self, path: str, dtype=float) -> np.ndarray:
         if path not in self.columns:
             raise KeyError(f'{self.name}: field {path!r} was not read (have {self.fields})')
-        return self.columns[path].astype(dtype)
+        return self.columns[path].astype(dtype, copy=False)
 
-    def add_batch(self, schema, batch: list) -> None:
-        """batch: [(log_time ns, raw CDR)] of this topic."""
-        raws = [r for _, r in batch]
-        log = np.fromiter((lt for lt, _ in batch), np.int64, len(batch))
-        columns = _batch_columns(self.type, schema, raws, (*self.fields, '_stamp'))
-        stamp = columns.pop('_stamp')
-        self._parts['_log'].append(log)
-        self._parts['_stamp'].append(log if stamp is None else stamp)
+    def _layout(self, sample: bytes):
+        size = len(sample)
+        if size not in self._layouts:
+            found = None
+            if self.schema.encoding == 'ros2msg':
+                found = cdr_layout(self.type, self.schema.data.decode(), sample)
+            if found is not None:
+                missing = [f for f in self.fields if f not in found[0]]
+                if missing:
+                    raise BagError(f'{self.type} has no field {missing[0]!r}')
+            self._layouts[size] = found
+        return self._layouts[size]
+
+    def add_chunk(self, buf: np.ndarray, offsets: np.ndarray, log: np.ndarray) -> None:
+        """Append the messages at `offsets` (record starts) of a decompressed chunk `buf`
+        (uint8), whose log times [ns] are `log`."""
+        n = len(offsets)
+        if not n:
+            return
+        lengths = _gather(buf, offsets + 1, np.dtype('<u8')).astype(np.int64)
+        start, size = offsets + _MESSAGE_PREFIX, lengths - (_MESSAGE_PREFIX - 9)
+        if (size < 0).any() or (start + size > len(buf)).any():
+            raise McapError(f'{self.name}: a message index points outside its chunk')
+        s0 = int(start[0])
+        found = self._layout(buf[s0 : s0 + int(size[0])].tobytes())
+        fast = np.zeros(n, bool)
+        if found is not None:
+            layout, guards = found
+            fast = size == size[0]
+            for offset, expected in guards:
+                got = buf[start[:, None] + np.arange(offset, offset + len(expected))]
+                fast &= (got == np.frombuffer(expected, np.uint8)).all(axis=1)
+        columns = {name: np.empty(n) for name in self.fields}
+        stamp = log.copy()
+        if fast.any():
+            picked = start[fast]
+            for name in self.fields:
+                offset, dtype = layout[name]
+                columns[name][fast] = _gather(buf, picked + offset, dtype)
+            if 'header.stamp.sec' in layout or 'clock.sec' in layout:
+                prefix = 'header.stamp.' if 'header.stamp.sec' in layout else 'clock.'
+                sec = _gather(buf, picked + layout[prefix + 'sec'][0], layout[prefix + 'sec'][1])
+                nsec = layout[prefix + 'nanosec']
+                stamp[fast] = sec.astype(np.int64) * 1_000_000_000 + _gather(
+                    buf, picked + nsec[0], nsec[1]
+                )
+        for i in np.flatnonzero(~fast):  # another layout (other string lengths): decode
+            if self._decoder is None:
+                self._decoder = DecoderFactory().decoder_for('cdr', self.schema)
+            msg = self._decoder(buf[start[i] : start[i] + size[i]].tobytes())
+            for name in self.fields:
+                value = msg
+                for part in name.split('.'):
+                    value = getattr(value, part)
+                columns[name][i] = float(value)
+            ns = _stamp_ns(msg)
+            if ns is not None:
+                stamp[i] = ns
+        self._log.extend(log)
+        self._stamp.extend(stamp)
         for name, values in columns.items():
-            self._parts[name].append(values)
+            self._columns[name].extend(values)
 
     def finish(self) -> ColumnTopic:
-        log = np.concatenate(self._parts.pop('_log')) if self._parts['_log'] else np.zeros(0)
-        order = np.argsort(log, kind='stable')
-        self.log_time_ns = log.astype(np.int64)[order]
-        stamps = self._parts.pop('_stamp')
-        self.stamp_ns = (np.concatenate(stamps) if stamps else np.zeros(0, np.int64))[order]
-        for name, parts in self._parts.items():
-            self.columns[name] = (np.concatenate(parts) if parts else np.zeros(0))[order]
-        self._parts = {}
+        log = self._log.array()
+        self._log = None
+        order = None
+        if len(log) > 1 and (np.diff(log) < 0).any():  # chunks overlap in time
+            order = np.argsort(log, kind='stable')
+            log = log[order]
+        self.log_time_ns = log
+        self.stamp_ns = self._stamp.array() if order is None else self._stamp.array()[order]
+        self._stamp = None
+        for name in self.fields:
+            values = self._columns.pop(name).array()
+            self.columns[name] = values if order is None else values[order]
         return self
 
 
-def _batch_columns(type_name: str, schema, raws: list, fields) -> dict:
-    """{field: array} of a batch of CDR messages; '_stamp' is header.stamp [ns] or None."""
-    out: dict = {}
-    sizes = {len(r) for r in raws}
-    layout = None
-    if len(sizes) == 1 and schema.encoding == 'ros2msg':
-        layout = fixed_layout(type_name, schema.data.decode(), raws[0])
-    if layout is not None:
-        matrix = np.frombuffer(b''.join(raws), np.uint8).reshape(len(raws), sizes.pop())
+def _gather(buf: np.ndarray, at: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """The `dtype` value at each byte offset `at` of `buf` (uint8), as an array."""
+    dtype = np.dtype(dtype)
+    raw = buf[at[:, None] + np.arange(dtype.itemsize)]
+    return raw.view(dtype).ravel()
 
-        def column(path):
-            offset, ftype = layout[path]
-            return np.ascontiguousarray(matrix[:, offset : offset + ftype.itemsize]).view(ftype)
 
-        for name in fields:
-            if name == '_stamp':
-                if 'header.stamp.sec' in layout:
-                    sec = column('header.stamp.sec').ravel().astype(np.int64)
-                    out[name] = sec * 1_000_000_000 + column('header.stamp.nanosec').ravel()
-                else:
-                    out[name] = None
-            elif name in layout:
-                out[name] = column(name).ravel().astype(float)
-            else:
-                raise BagError(f'{type_name} has no field {name!r}')
-        return out
-    decoder = DecoderFactory().decoder_for('cdr', schema)
-    messages = [decoder(r) for r in raws]
-    for name in fields:
-        if name == '_stamp':
-            stamps = [_stamp_ns(m) for m in messages]
-            out[name] = None if stamps[0] is None else np.array(stamps, np.int64)
-            continue
-        parts = name.split('.')
+def _decompress(chunk: Chunk) -> bytes:
+    if chunk.compression == 'zstd':
+        import zstandard
 
-        def get(msg, parts=parts):
-            for part in parts:
-                msg = getattr(msg, part)
-            return msg
+        return zstandard.ZstdDecompressor().decompress(
+            chunk.data, max_output_size=chunk.uncompressed_size
+        )
+    if chunk.compression == 'lz4':
+        import lz4.frame
 
-        out[name] = np.fromiter((float(get(m)) for m in messages), float, len(messages))
+        return lz4.frame.decompress(chunk.data)
+    if chunk.compression:
+        raise McapError(f'unsupported chunk compression {chunk.compression!r}')
+    return chunk.data
+
+
+def _message_indexes(block: bytes, base: int, wanted: dict[int, int]):
+    """{channel id: (log times, record offsets)} from a chunk's message index records
+    (`block` read from file offset `base`; `wanted` maps channel ids to their index offsets)."""
+    out = {}
+    for channel_id, offset in wanted.items():
+        at = offset - base
+        if block[at] != _OP_MESSAGE_INDEX:
+            raise McapError(f'no message index at offset {offset}')
+        count = int.from_bytes(block[at + 11 : at + 15], 'little') // 16
+        pairs = np.frombuffer(block, '<u8', 2 * count, at + 15).reshape(count, 2)
+        out[channel_id] = (pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64))
     return out
+
+
+def _walk_chunk(buf: np.ndarray, channel_ids) -> dict:
+    """{channel id: (log times, record offsets)} by walking a chunk's records (a chunk
+    without message indexes)."""
+    data = buf.tobytes()
+    found: dict[int, tuple[list, list]] = {c: ([], []) for c in channel_ids}
+    pos = 0
+    while pos + 9 <= len(data):
+        length = int.from_bytes(data[pos + 1 : pos + 9], 'little')
+        if data[pos] == _OP_MESSAGE:
+            channel = int.from_bytes(data[pos + 9 : pos + 11], 'little')
+            if channel in found:
+                found[channel][0].append(int.from_bytes(data[pos + 15 : pos + 23], 'little'))
+                found[channel][1].append(pos)
+        pos += 9 + length
+    return {c: (np.array(t, np.int64), np.array(o, np.int64)) for c, (t, o) in found.items()}
+
+
+def _chunks(path, f, summary, by_channel, lo: int, hi: int):
+    """(decompressed chunk as uint8, {channel id: (log times, record offsets)}) of every chunk
+    that may hold a wanted channel between lo and hi [ns]; one chunk in memory at a time."""
+    if not by_channel:
+        return
+    if not summary.chunk_indexes:  # no chunk index: read the file through
+        f.seek(0)
+        for record in StreamReader(f, emit_chunks=True).records:
+            if isinstance(record, Message):
+                raise BagError(f'{path}: messages outside chunks; use --salvage')
+            if isinstance(record, Chunk) and lo <= record.message_end_time:
+                if record.message_start_time > hi:
+                    continue
+                buf = np.frombuffer(_decompress(record), np.uint8)
+                yield buf, _walk_chunk(buf, by_channel)
+        return
+    for index in summary.chunk_indexes:
+        if index.message_end_time < lo or index.message_start_time > hi:
+            continue
+        offsets = {c: o for c, o in index.message_index_offsets.items() if c in by_channel}
+        if index.message_index_length and not offsets:
+            continue  # none of the wanted channels in this chunk
+        f.seek(index.chunk_start_offset + 1 + 8)
+        buf = np.frombuffer(_decompress(Chunk.read(ReadDataStream(f))), np.uint8)
+        if index.message_index_length:
+            base = index.chunk_start_offset + index.chunk_length
+            f.seek(base)
+            yield buf, _message_indexes(f.read(index.message_index_length), base, offsets)
+        else:
+            yield buf, _walk_chunk(buf, by_channel)
 
 
 def read_columns(
@@ -599,44 +742,44 @@ def read_columns(
     """Stream a finished bag into numeric columns: ``wanted`` maps topics (absolute or
     relative tails) to the fields to keep; ``start``/``end`` [s of log time] pick a window
     through the chunk index (chunks outside it are not read). Memory: the columns (8 bytes a
-    field a message) plus one chunk and one batch of messages, whatever the bag's length."""
+    field a message, plus log time and stamp) and one chunk, whatever the bag's length."""
     path = _check(path)
     if not has_footer(path):
         raise BagError(
             f'{path}: truncated (no MCAP footer); use --salvage to read every complete message'
         )
+    lo = -1 if start is None else max(0, int(start * 1e9))
+    hi = np.iinfo(np.int64).max if end is None else max(0, int(end * 1e9))
     try:
         with open(path, 'rb') as f:
             reader = make_reader(f)
             summary = reader.get_summary()
             if summary is None:
                 raise BagError(f'{path}: no summary section; use --salvage')
+            counts = summary.statistics.channel_message_counts if summary.statistics else {}
             topics: dict[str, ColumnTopic] = {}
-            schemas = {}
+            by_channel: dict[int, ColumnTopic] = {}
             for channel in summary.channels.values():
                 for key, fields in wanted.items():
                     if _selected(channel.topic, [key]) and channel.schema_id in summary.schemas:
-                        schema = summary.schemas[channel.schema_id]
-                        topics[channel.topic] = ColumnTopic(channel.topic, schema.name, fields)
-                        schemas[channel.topic] = schema
-            batches = {name: [] for name in topics}
-            if topics:
-                kwargs = {}
-                if start is not None:
-                    kwargs['starting_at'] = max(0, int(start * 1e9))
-                if end is not None:
-                    kwargs['ending_at'] = max(0, int(end * 1e9))
-                for _schema, channel, message in reader.iter_messages(
-                    topics=list(topics), log_time_order=False, **kwargs
-                ):
-                    batch = batches[channel.topic]
-                    batch.append((message.log_time, message.data))
-                    if len(batch) >= STREAM_BATCH:
-                        topics[channel.topic].add_batch(schemas[channel.topic], batch)
-                        batch.clear()
-                for name, batch in batches.items():
-                    if batch:
-                        topics[name].add_batch(schemas[name], batch)
+                        topic = topics.get(channel.topic)
+                        if topic is None:
+                            schema = summary.schemas[channel.schema_id]
+                            topic = ColumnTopic(
+                                channel.topic,
+                                schema.name,
+                                fields,
+                                schema,
+                                counts.get(channel.id, 0),
+                            )
+                            topics[channel.topic] = topic
+                        by_channel[channel.id] = topic
+            for buf, found in _chunks(path, f, summary, by_channel, lo, hi):
+                for channel_id, (log, at) in found.items():
+                    keep = (log >= lo) & (log <= hi)
+                    if not keep.all():
+                        log, at = log[keep], at[keep]
+                    by_channel[channel_id].add_chunk(buf, at, log)
             metadata = {r.name: dict(r.metadata) for r in reader.iter_metadata()}
     except McapError as error:
         raise BagError(f'{path}: unreadable MCAP ({error}); try --salvage') from error

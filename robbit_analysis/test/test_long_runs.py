@@ -81,3 +81,87 @@ def test_bad_windows_are_refused(long_bag, tmp_path):
         main([str(long_bag), '--out', str(tmp_path), '--start', '5', '--end', '2'])
     with pytest.raises(SystemExit):
         main([str(long_bag), '--out', str(tmp_path), '--start', 'nan'])
+
+
+def test_streamed_analysis_equals_the_whole_bag_analysis(long_bag):
+    """analyze's default (streamed columns) gives the whole-bag reader's report and arrays
+    (for a --start/--end window: the same arrays; run_start differs, see docs/analysis.md)."""
+    from robbit_analysis.analyze import analyze_bag
+
+    for window in ({}, {'start': 20.0, 'end': 40.0}):
+        streamed = analyze_bag(long_bag, **window)
+        whole = analyze_bag(long_bag, salvage=True, **window)
+        for name, value in vars(whole[1]).items():
+            if isinstance(value, np.ndarray):
+                assert np.array_equal(getattr(streamed[1], name), value), (window, name)
+    streamed, whole = analyze_bag(long_bag), analyze_bag(long_bag, salvage=True)
+    assert streamed[2] == whole[2]
+    for key, value in whole[0].items():
+        if not key.startswith('salvage'):
+            assert streamed[0][key] == value or value != value, key
+
+
+def _mixed_bag(path, *, indexed=True):
+    """Small chunks, MotorState whose fault string changes length, log times out of order."""
+    from mcap.writer import IndexType, Writer
+    from rclpy.serialization import serialize_message
+
+    from robbit_bringup.mcap_writer import message_definition
+    from robbit_msgs.msg import MotorState, RobotState
+
+    with open(path, 'wb') as f:
+        writer = Writer(
+            f, chunk_size=4096, index_types=IndexType.ALL if indexed else IndexType.NONE
+        )
+        writer.start(profile='ros2', library='test')
+        channels = {}
+        for topic, type_name in (
+            ('/robbit/sim/state', 'robbit_msgs/msg/RobotState'),
+            ('/robbit/motor/state', 'robbit_msgs/msg/MotorState'),
+        ):
+            schema = writer.register_schema(
+                type_name, 'ros2msg', message_definition(type_name).encode()
+            )
+            channels[topic] = writer.register_channel(topic, 'cdr', schema)
+        times = list(range(2000))
+        times[500:600] = times[500:600][::-1]  # a stretch logged out of order
+        for i in times:
+            t_ns = i * 1_000_000
+            st = RobotState()
+            st.header.stamp.sec, st.header.stamp.nanosec = divmod(t_ns + 7, 1_000_000_000)
+            st.x, st.phi, st.in_contact = 0.001 * i, np.sin(i), i % 3 == 0
+            writer.add_message(channels['/robbit/sim/state'], t_ns, serialize_message(st), t_ns)
+            if i % 4 == 0:
+                ms = MotorState()
+                ms.header.stamp.sec, ms.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+                ms.fault = ('', 'overcurrent', 'x')[i % 3]
+                ms.header.frame_id = 'motor' if i % 5 else ''
+                ms.torque_applied, ms.cycle_rate = 0.01 * i, 200.0 + i
+                data = serialize_message(ms)
+                writer.add_message(channels['/robbit/motor/state'], t_ns, data, t_ns)
+        writer.finish()
+
+
+@pytest.mark.parametrize('indexed', [True, False])
+def test_streamed_columns_across_chunks_layouts_and_order(tmp_path, indexed):
+    from robbit_analysis.bag import read_bag, read_columns
+
+    path = tmp_path / 'mixed.mcap'
+    _mixed_bag(path, indexed=indexed)
+    fields = {
+        'sim/state': ('x', 'phi', 'in_contact'),
+        'motor/state': ('torque_applied', 'cycle_rate', 'enabled'),
+    }
+    whole = read_bag(path)
+    assert whole.count('sim/state') == 2000 and whole.count('motor/state') == 500
+    for window in ((None, None), (0.3, 1.2)):
+        streamed = read_columns(path, fields, start=window[0], end=window[1])
+        for topic, names in fields.items():
+            a, b = whole.topic(topic), streamed.topic(topic)
+            lo = -1 if window[0] is None else window[0] * 1e9
+            hi = np.inf if window[1] is None else window[1] * 1e9
+            sel = (a.log_time_ns >= lo) & (a.log_time_ns <= hi)
+            assert np.array_equal(a.log_time_ns[sel], b.log_time_ns), (topic, window)
+            assert np.array_equal(a.stamp_ns[sel], b.stamp_ns), (topic, window)
+            for name in names:
+                assert np.array_equal(a.field(name)[sel], b.field(name)), (topic, name, window)
