@@ -6,6 +6,11 @@ motor/state 200 Hz, brakes every 0.25 s), then runs `analyze BAG --out DIR --no-
 child process and prints its peak RSS (getrusage of the child) and wall time, for the
 streaming reader (the default for finished bags) and for the whole-bag reader (--salvage
 reads every message's bytes, as analysis did before).
+
+Measured (2-core host shared with other work): 5 min (18 MB bag) streamed 67 MB / 0.4 s,
+whole-bag 357 MB / 3.4 s; 1 h (223 MB bag) streamed 434 MB / 3.5 s, whole-bag 3983 MB / 55 s.
+Before bag.read_columns walked the chunk index itself (mcap's iter_messages queued every
+message first): streamed 323 MB for 5 min, 3062 MB for 1 h.
 """
 
 import argparse

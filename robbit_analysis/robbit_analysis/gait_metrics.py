@@ -9,28 +9,44 @@ last ``window`` seconds, with the window ending at the latest trajectory sample 
 the publish time minus ``latency`` (0.1 s: a brake event and the sample of the same instant
 travel on different topics); ``header.stamp`` is that window end. So a replayed bag gives
 the offline figures of ``analyze`` for the same window end. Works on live and replayed topics.
+
+CPU: the 1 kHz states and 250 Hz poses are not dispatched one callback each (that cost a
+quarter to half a core); they wait in their subscriptions' history (``history_depth``, 1 s
+of states) and are taken in batches every ``poll_period`` s of wall time (robbit_control
+.polled), brakes with them (taken in the same poll, so a brake is never behind the samples
+of its instant), and always just before the figures are computed, so everything that has
+arrived is in. rclpy's C++ EventsExecutor ignores callback groups (it would dispatch the
+polled subscriptions), so /clock, the publish timer and the parameter services run on a
+Python executor, one non-blocking pass every ``SERVICE_PERIOD`` s.
 """
 
 from __future__ import annotations
 
 import math
+import signal
+import threading
+import time
 
 from geometry_msgs.msg import PoseStamped
+import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
     QoSDurabilityPolicy,
+    QoSHistoryPolicy,
     QoSProfile,
     QoSReliabilityPolicy,
-    qos_profile_sensor_data,
 )
+from rclpy.signals import SignalHandlerOptions
 
 from robbit_analysis.metrics import CubeParams, OnlineGaitMetrics, planar_from_pose
+from robbit_control.polled import PolledGroup, never_dispatched, take_all
 from robbit_msgs.msg import BrakeEvent, GaitMetrics, RobotState
 
 SOURCES = ('auto', 'mocap', 'sim')
+SERVICE_PERIOD = 0.05  # [s] wall time between executor passes (brakes, clock, timer, services)
 
 
 def _seconds(stamp) -> float:
@@ -80,21 +96,54 @@ class GaitMetricsNode(Node):
                 read_only=True,
             ),
         ).value
+        self.poll_period = self.declare_parameter(
+            'poll_period',
+            0.005,
+            ParameterDescriptor(
+                description='sim/state and mocap/pose are taken in batches this often [s] '
+                '(wall time)',
+                floating_point_range=[FloatingPointRange(from_value=0.001, to_value=0.5)],
+                read_only=True,
+            ),
+        ).value
+        depth = self.declare_parameter(
+            'history_depth',
+            1000,
+            ParameterDescriptor(
+                description='subscription history of sim/state and mocap/pose [messages]: '
+                'holds what arrives between two takes (1000: 1 s of 1 kHz states)',
+                read_only=True,
+            ),
+        ).value
         cube = CubeParams()
         self.mocap = OnlineGaitMetrics(window, cube)
         self.sim = OnlineGaitMetrics(window, cube)
         self.publisher = self.create_publisher(GaitMetrics, 'gait/metrics', 10)
-        self.create_subscription(PoseStamped, 'mocap/pose', self.on_pose, qos_profile_sensor_data)
-        self.create_subscription(RobotState, 'sim/state', self.on_state, qos_profile_sensor_data)
-        self.create_subscription(
+        # sensor-data QoS (best effort, volatile) with a history deep enough for the polls
+        sensor = QoSProfile(
+            depth=max(1, int(depth)),
+            history=QoSHistoryPolicy.KEEP_LAST,
+            reliability=QoSReliabilityPolicy.BEST_EFFORT,
+            durability=QoSDurabilityPolicy.VOLATILE,
+        )
+        polled = PolledGroup()
+        self.pose_sub = self.create_subscription(
+            PoseStamped, 'mocap/pose', never_dispatched, sensor, callback_group=polled
+        )
+        self.state_sub = self.create_subscription(
+            RobotState, 'sim/state', never_dispatched, sensor, callback_group=polled
+        )
+        self.received = {'mocap/pose': 0, 'sim/state': 0, 'brake/events': 0}
+        self.brake_sub = self.create_subscription(
             BrakeEvent,
             'brake/events',
-            self.on_brake,
+            never_dispatched,
             QoSProfile(
                 depth=100,
                 reliability=QoSReliabilityPolicy.RELIABLE,
                 durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
             ),
+            callback_group=polled,
         )
         self.create_timer(period, self.publish_metrics)
         self.last = None
@@ -110,10 +159,38 @@ class GaitMetricsNode(Node):
                 )
         return SetParametersResult(successful=True)
 
+    def poll(self) -> None:
+        """Take every queued brake, sim/state and mocap/pose (oldest first) into the windows."""
+        for msg in take_all(self.brake_sub):
+            self.on_brake(msg)
+            self.received['brake/events'] += 1
+        poses = list(take_all(self.pose_sub))
+        if poses:
+            self.on_poses(poses)
+            self.received['mocap/pose'] += len(poses)
+        sim, taken = self.sim, 0
+        for msg in take_all(self.state_sub):
+            t = _seconds(msg.header.stamp)
+            sim.add_sample(t, msg.x, msg.y, msg.phi)
+            sim.add_contact(t, msg.in_contact)
+            taken += 1
+        self.received['sim/state'] += taken
+
+    def on_poses(self, poses: list) -> None:
+        """A batch of PoseStamped into the mocap window (planar map once for the batch)."""
+        p = np.array(
+            [
+                (m.pose.position.x, m.pose.position.z, m.pose.orientation.y, m.pose.orientation.w)
+                for m in poses
+            ],
+            dtype=float,
+        ).reshape(-1, 4)
+        xs, ys, phis = planar_from_pose(p[:, 0], p[:, 1], p[:, 2], p[:, 3])
+        for msg, x, y, phi in zip(poses, xs.tolist(), ys.tolist(), phis.tolist()):
+            self.mocap.add_sample(_seconds(msg.header.stamp), x, y, phi)
+
     def on_pose(self, msg: PoseStamped) -> None:
-        p, q = msg.pose.position, msg.pose.orientation
-        x, y, phi = planar_from_pose(p.x, p.z, q.y, q.w)
-        self.mocap.add_sample(_seconds(msg.header.stamp), float(x), float(y), float(phi))
+        self.on_poses([msg])
 
     def on_state(self, msg: RobotState) -> None:
         t = _seconds(msg.header.stamp)
@@ -137,6 +214,7 @@ class GaitMetricsNode(Node):
         return self.sim, 'sim'
 
     def publish_metrics(self) -> None:
+        self.poll()  # every sample that has arrived, whatever the poll phase
         metrics, source = self.current()
         now = self.get_clock().now().nanoseconds * 1e-9
         figures = metrics.figures(t_end=now - self.latency, source=source)
@@ -155,16 +233,39 @@ class GaitMetricsNode(Node):
         self.last = figures
 
 
+# SIGINT/SIGTERM only set this flag (an exception raised from a signal handler inside
+# rclpy's C++ take comes out as a RuntimeError and a traceback instead).
+_STOP = threading.Event()
+
+
+def _interrupt(signum, frame):
+    _STOP.set()
+
+
 def main(args=None) -> None:
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
     node = None
     try:
         node = GaitMetricsNode()
-        rclpy.spin(node)
+        # A Python executor: it honours the PolledGroup (the C++ EventsExecutor does not).
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        next_service = 0.0
+        while rclpy.ok() and not _STOP.is_set():
+            time.sleep(node.poll_period)
+            node.poll()
+            now = time.monotonic()
+            if now >= next_service:
+                next_service = now + SERVICE_PERIOD
+                executor.spin_once(timeout_sec=0.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
+            received = ', '.join(f'{t} {n}' for t, n in node.received.items())
+            node.get_logger().info(f'received: {received}')
             node.destroy_node()
         rclpy.try_shutdown()
 
