@@ -43,6 +43,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from robbit_analysis.metrics import CubeParams, OnlineGaitMetrics, planar_from_pose
 from robbit_control.polled import PolledGroup, never_dispatched, take_all
+from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import BrakeEvent, GaitMetrics, RobotState
 
 SOURCES = ('auto', 'mocap', 'sim')
@@ -53,7 +54,7 @@ def _seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-class GaitMetricsNode(Node):
+class GaitMetricsNode(CountedPublishers, Node):
     """Keeps a sliding window of trajectory and brakes; publishes the figures at 1 Hz."""
 
     def __init__(self) -> None:
@@ -266,6 +267,7 @@ def main(args=None) -> None:
         if node is not None:
             received = ', '.join(f'{t} {n}' for t, n in node.received.items())
             node.get_logger().info(f'received: {received}')
+            node.get_logger().info(node.published_summary())
             node.destroy_node()
         rclpy.try_shutdown()
 
