@@ -133,6 +133,9 @@ class SimNode(CountedPublishers, RobbitNode):
 
         self._running = self._values['autostart']
         self._command_stamp_ns = -1  # stamp of the newest hw/motor/command
+        self._lockstep_commands: dict[int, int] = {}  # sample stamp -> current [mA], held
+        self._lockstep_applied_ns = -1  # stamp of the last command lockstep applied
+        self._lockstep_first_ns = None  # the sample of the first handshake
         self._servo_queue: list[tuple[int, int]] = []  # (stamp ns, pulse), in arrival order
         self._reset_requested = False
         self.lockstep_timeouts = 0
@@ -198,15 +201,20 @@ class SimNode(CountedPublishers, RobbitNode):
     def _on_motor_command(self, msg) -> None:
         stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         now = self.hw.time_ns
-        if self._values['pacing'] == 'lockstep' and 0 < stamp != now:
-            # an answer to another period (late after a timeout, or from an earlier run):
-            # applying it would make the run depend on message timing
-            self.off_period_commands += 1
-            self.get_logger().warning(
-                f'lockstep: hw/motor/command stamped {stamp / NS_PER_S:.3f} s while at '
-                f'{now / NS_PER_S:.3f} s: ignored ({self.off_period_commands} so far)',
-                throttle_duration_sec=5.0,
-            )
+        if self._values['pacing'] == 'lockstep':
+            if stamp > now or stamp <= self._lockstep_applied_ns or stamp % self.hw.period_ns:
+                # an answer to no outstanding sample (late after a timeout, or from an earlier
+                # run): applying it would make the run depend on message timing
+                self.off_period_commands += 1
+                self.get_logger().warning(
+                    f'lockstep: hw/motor/command stamped {stamp / NS_PER_S:.3f} s while at '
+                    f'{now / NS_PER_S:.3f} s: ignored ({self.off_period_commands} so far)',
+                    throttle_duration_sec=5.0,
+                )
+                return
+            # held until its boundary (lockstep_command_delay periods after its sample)
+            self._lockstep_commands[stamp] = msg.current_ma
+            self._command_stamp_ns = max(self._command_stamp_ns, stamp)
             return
         problem = self.hw.command_current(msg.current_ma)
         if problem:
@@ -247,6 +255,9 @@ class SimNode(CountedPublishers, RobbitNode):
         if not self._servo_queue:
             return
         now = self.hw.time_ns
+        if self._values['pacing'] == 'lockstep':
+            # as the motor commands: from lockstep_command_delay periods after their sample
+            now -= (max(self._values['lockstep_command_delay'], 1) - 1) * self.hw.period_ns
         due = [c for c in self._servo_queue if c[0] < now or c[0] == 0]
         if not due:
             return
@@ -317,12 +328,39 @@ class SimNode(CountedPublishers, RobbitNode):
         return False
 
     def _wait_lockstep(self, executor) -> None:
-        t_ns = self.hw.time_ns
+        """Wait for the command this boundary applies, then apply it (before the step).
+
+        The first handshake waits for the answer to the sample just published (with resends);
+        after it, boundary n applies the answer to sample n - lockstep_command_delay, so that
+        many samples are in flight while the controller works.
+        """
+        period = self.hw.period_ns
+        if self._lockstep_first_ns is None:
+            t_ns = self.hw.time_ns
+        else:
+            t_ns = self.hw.time_ns - self._values['lockstep_command_delay'] * period
+            if t_ns < self._lockstep_first_ns:
+                return  # nothing answered that far back yet: the current stays as it is
+        self._wait_for_command(executor, t_ns)
+        if self._lockstep_first_ns is None:
+            self._lockstep_first_ns = t_ns
+            if self._values['lockstep_command_delay'] > 0:
+                return  # it applies lockstep_command_delay periods from now
+        current = self._lockstep_commands.pop(t_ns, None)
+        for stamp in [s for s in self._lockstep_commands if s < t_ns]:
+            del self._lockstep_commands[stamp]
+        self._lockstep_applied_ns = t_ns
+        if current is not None:
+            problem = self.hw.command_current(current)
+            if problem:
+                self._warn_motor(problem)
+
+    def _wait_for_command(self, executor, t_ns: int) -> None:
         timeout = self._values['lockstep_timeout']
         resend = self._values['lockstep_resend_period']
         start = time.monotonic()
         next_resend = start + resend
-        while self._command_stamp_ns != t_ns:
+        while t_ns not in self._lockstep_commands:
             now = time.monotonic()
             if now - start >= timeout:
                 self.lockstep_timeouts += 1

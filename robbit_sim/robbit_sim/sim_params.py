@@ -299,8 +299,8 @@ NODE_SPECS = (
         'realtime',
         '',
         'realtime: sim time follows the wall clock times realtime_factor; max: no sleeping; '
-        'lockstep: each control period waits for the hw/motor/command stamped with that '
-        "period's feedback stamp",
+        'lockstep: each control period waits for the hw/motor/command stamped with the '
+        'feedback stamp it answers (lockstep_command_delay periods back)',
         choices=PACING_MODES,
     ),
     ParamSpec(
@@ -313,6 +313,16 @@ NODE_SPECS = (
         'wall time lockstep waits for the command of a period before it logs and proceeds',
         1e-3,
         600.0,
+    ),
+    ParamSpec(
+        'lockstep_command_delay',
+        2,
+        'periods',
+        'lockstep: the hw/motor/command answering the feedback of period k takes effect at the '
+        'boundary k + this (servo commands: at least one period); up to this many samples are '
+        'in flight, so the handshake is not one DDS round trip per period; 0: at once',
+        0,
+        100,
     ),
     ParamSpec(
         'lockstep_resend_period',
