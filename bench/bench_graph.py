@@ -281,10 +281,14 @@ def main(argv=None) -> int:
             print_run(a)
             b = run_stack('lockstep b', ['--pacing', 'lockstep'], args.lockstep_duration, work)
             print_run(b)
-            same = a['brake_stamps'] == b['brake_stamps'] and bool(a['brake_stamps'])
+            # the runs stop a few periods apart: compare the brakes of the common duration
+            end = args.lockstep_duration * 1e9 - 0.5e9
+            stamps_a = [t for t in a['brake_stamps'] if t < end]
+            stamps_b = [t for t in b['brake_stamps'] if t < end]
+            same = stamps_a == stamps_b and bool(stamps_a)
             print(
-                f'\n  lockstep: {len(a["brake_stamps"])} and {len(b["brake_stamps"])} brakes, '
-                f'stamps bit-identical: {same}'
+                f'\n  lockstep: {len(stamps_a)} and {len(stamps_b)} brakes before '
+                f'{end * 1e-9:g} s, stamps bit-identical: {same}'
             )
             results += [a, b]
         if not args.no_emulated:
