@@ -16,11 +16,12 @@ two polls, and a latency of a few ms costs a recorder nothing.
 
 Timestamps:
 
-- ``log_time`` = receive time. With ``use_sim_time`` that is the recorder's sim time: the latest
-  /clock value, advanced by the header stamps of the messages it takes (a sim-time stamp is never
-  later than the moment its message arrives), so log times keep the stamps' resolution when
-  /clock runs slower than the sensors. A stamp more than 1 s ahead of the clock is not trusted
-  for this (a wall-clock stamp). Without sim time: rmw's receive timestamp (system time).
+- ``log_time`` = receive time. With ``use_sim_time`` that is the later of the latest /clock
+  value and the message's own header stamp (a sim-time stamp is never later than the moment
+  its message arrives), so log times keep the stamps' resolution when /clock runs slower than
+  the sensors, and each topic's log times follow its stamps. A stamp more than 1 s ahead of
+  the clock is not trusted for this (a wall-clock stamp). Without sim time: rmw's receive
+  timestamp (system time).
 - Before the first /clock message (sim time only) messages are held in memory and written with
   ``log_time`` = the first clock value when it arrives: nothing is dropped and the bag timeline
   never starts at 0 then jumps (rosbag2 instead drops them). They are not crash-safe until
@@ -547,17 +548,15 @@ class Recorder(RobbitNode):
             return
         if is_clock:
             self._advance_clock(source)
-        elif (
-            source is not None
-            and self.clock_ns is not None
-            and self.clock_ns < source <= self.clock_ns + FUTURE_STAMP_NS
-        ):
-            # a sim-time stamp is never later than its arrival: it advances the recorder's time
-            self.clock_ns = source
         if self.clock_ns is None:
             self.pending.append((name, bytes(data), source, sequence))
             return
-        self._write(name, data, self.clock_ns, source, sequence)
+        log_time = self.clock_ns
+        if source is not None and log_time < source <= log_time + FUTURE_STAMP_NS:
+            # a sim-time stamp is never later than its arrival: the later of the two is the
+            # better receive time (and does not depend on the order topics are taken in)
+            log_time = source
+        self._write(name, data, log_time, source, sequence)
 
     def _write(self, name, data, log_time: int, source: int | None, sequence: int) -> None:
         """One message into the file; a time it cannot store is replaced, never fatal."""
