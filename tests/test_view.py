@@ -136,8 +136,9 @@ def test_stack_view_serves_scene_plots_time_and_parameters(tmp_path):
         assert _vec(disc['pose']['position']) == pytest.approx((cx, 0.0, cy), abs=1e-9)
         q = quaternion_multiply(world_quaternion(phi[i]), CYLINDER_TO_Y)
         assert _quat(disc['pose']['orientation']) == pytest.approx(q, abs=1e-9)
-        com = body['spheres'][0]['pose']['position']
-        assert (com['x'], com['z']) == pytest.approx((x[i], y[i]), abs=1e-9)
+        # proto3 leaves out fields at their default (x = 0 at rest): _vec fills them in
+        com_x, _, com_z = _vec(body['spheres'][0]['pose']['position'])
+        assert (com_x, com_z) == pytest.approx((x[i], y[i]), abs=1e-9)
         checked += 1
     assert checked >= 0.9 * len(frames), (checked, len(frames))
     assert any('trail' in {e['id'] for e in u['entities']} for _, u in frames)
