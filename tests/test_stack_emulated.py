@@ -29,7 +29,10 @@ DURATION = '10'
 # topic 19-22 hops, 1.21-1.70 m; serial 11-23 hops, 0.27-1.54 m (one run of 13: -1.18 m, a
 # 220 % overshoot hop after a 2 s stall). Bounds: the worst measured ratios with a margin.
 HOPS_RATIO = (0.45, 1.5)
-DISTANCE_RATIO = (0.12, 2.0)
+# The demo control gives an irregular gait (docs/design.md, "Changes"): the distance of 10 s is
+# chaotic. Healthy topic runs (every sample at the controller, RTF 1.00) travelled 0.68-1.41 m,
+# serial ones 1.08-1.77 m; the ratio bounds that spread, the hop ratio is the tight check.
+DISTANCE_RATIO = (0.12, 3.0)
 STARVED_GAP = 0.25  # [s] an encoder gap this long: the host starved the link, one rerun
 
 

@@ -76,7 +76,9 @@ def test_replay_into_gait_metrics_gives_offline_figures(ros_processes, test_node
     bag = tmp_path / 'replayed.mcap'
     bf.write_run_bag(
         bag,
-        brake_times=bf.periodic_brakes(first=0.6, strides=(0.25,), duration=12.0),
+        # off the windows' edges (they end on x.1 s): a brake exactly on an edge falls on either
+        # side by the last bit of its stamp's float conversion, online and offline alike
+        brake_times=bf.periodic_brakes(first=0.61, strides=(0.25,), duration=12.0),
         duration=12.0,
         speed=0.4,
         amplitude=0.0,
