@@ -16,6 +16,12 @@ would transfer on the return to phi0, minus dzeta_lim). A geometric scan bracket
 smallest root, regula falsi refines it, and Newton on the full map polishes beta* to
 round-off. No initial guess or neighbour continuation is needed, so cells are independent.
 
+Backends (`backend=`): 'numba' (default) runs the whole search of a cell (scan, regula falsi,
+Newton, each on the compiled cycle) in one compiled loop over the cells
+(theory/compiled.py `solve_cells`) and the stability on the compiled map, and a grid splits
+over threads (the kernels release the GIL); 'numpy' is the vectorised reference below, over
+processes. Both give the same fixed points to round-off (tested).
+
 Why a cell has no admissible fixed point: 'energy_below_posture' (the energy does not even
 pay the posture's potential m g a (1 - cos phi0)), 'no_takeoff' (eq 6), 'pulling_ground' (the
 bilateral no-slip stance needs a negative normal force: the sim would fly), 'friction_above_mu'
@@ -30,10 +36,13 @@ import scipy.optimize
 from robbit_analysis.theory.return_map import (
     FATAL,
     MapParams,
+    _kernels,
     _takeoff_flight_impact,
     angle_section_map,
+    check_backend,
     contact_inertia,
     flag_reason,
+    kernel_params,
     posture_energy,
     return_map,
     takeoff_energy,
@@ -59,7 +68,7 @@ def takeoff_state(angle, energy, params):
         )
 
 
-def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4):
+def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4, backend='numba'):
     """Torque [N*m] that closes the stance energy balance for a given impulse limit.
 
     Eq 15 conserves H = 1/2 J_C phi_dot^2 + m g a (1 - cos phi) + T phi while the torque is
@@ -72,6 +81,12 @@ def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4):
     phi0, phi_dot0, impulse_limit = (
         np.asarray(v, dtype=float).ravel() for v in (phi0, phi_dot0, impulse_limit)
     )
+    if check_backend(backend) == 'numba':
+        if iterations != 4:
+            raise ValueError('the compiled energy_torque runs 4 iterations')
+        out = np.empty(phi0.size)
+        _kernels().energy_torque_cells(phi0, phi_dot0, impulse_limit, kernel_params(p), out)
+        return out
     e0 = takeoff_energy(phi0, phi_dot0, p)
     torque = np.full(phi0.shape, 0.2)
     result = np.full(phi0.shape, np.nan)
@@ -100,7 +115,7 @@ def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4):
     return result
 
 
-def section_residual(phi0, phi_dot0, impulse_limit, params):
+def section_residual(phi0, phi_dot0, impulse_limit, params, backend='numba'):
     """Eq 16's impulse term for a given dzeta_lim with the energy-balance torque.
 
     Returns (impulse at the return to phi0 minus dzeta_lim [N*m*s], torque [N*m], flags).
@@ -108,14 +123,16 @@ def section_residual(phi0, phi_dot0, impulse_limit, params):
     the roots of this scalar function of dzeta_lim.
     """
     phi0, w0, dz = (np.asarray(v, dtype=float) for v in (phi0, phi_dot0, impulse_limit))
-    torque = energy_torque(phi0, w0, dz, params)
+    torque = energy_torque(phi0, w0, dz, params, backend=backend)
     ok = np.isfinite(torque) & (torque <= TORQUE_BOUNDS[1])
-    res, impulse = angle_section_map(phi0, w0, np.where(ok, torque, 0.1), dz, params)
+    res, impulse = angle_section_map(
+        phi0, w0, np.where(ok, torque, 0.1), dz, params, backend=backend
+    )
     residual = np.where(ok, impulse - dz, np.nan)
     return residual, torque, res.flags
 
 
-def impulse_scan(phi0, phi_dot0, params, n_scan=24, bounds=IMPULSE_SCAN):
+def impulse_scan(phi0, phi_dot0, params, n_scan=24, bounds=IMPULSE_SCAN, backend='numba'):
     """Bracket the smallest dzeta_lim root of `section_residual` on a geometric scan.
 
     Returns (lo, hi, found): residual(lo) > 0 > residual(hi) where found.
@@ -125,7 +142,7 @@ def impulse_scan(phi0, phi_dot0, params, n_scan=24, bounds=IMPULSE_SCAN):
     n = phi0.size
     grid = np.geomspace(bounds[0], bounds[1], n_scan)
     res, _, _ = section_residual(
-        np.repeat(phi0, n_scan), np.repeat(w0, n_scan), np.tile(grid, n), params
+        np.repeat(phi0, n_scan), np.repeat(w0, n_scan), np.tile(grid, n), params, backend
     )
     res = res.reshape(n, n_scan)
     change = (res[:, :-1] > 0.0) & (res[:, 1:] <= 0.0)
@@ -134,16 +151,18 @@ def impulse_scan(phi0, phi_dot0, params, n_scan=24, bounds=IMPULSE_SCAN):
     return grid[first], grid[first + 1], found
 
 
-def refine_impulse(phi0, phi_dot0, lo, hi, params, iterations=60, tol=1e-14):
+def refine_impulse(phi0, phi_dot0, lo, hi, params, iterations=60, tol=1e-14, backend='numba'):
     """Illinois regula falsi on section_residual inside [lo, hi] (vectorised)."""
-    f_lo, _, _ = section_residual(phi0, phi_dot0, lo, params)
-    f_hi, _, _ = section_residual(phi0, phi_dot0, hi, params)
+    f_lo, _, _ = section_residual(phi0, phi_dot0, lo, params, backend)
+    f_hi, _, _ = section_residual(phi0, phi_dot0, hi, params, backend)
     side = np.zeros(lo.shape, dtype=int)
+    todo = np.arange(lo.size)
+    out_lo, out_hi, out_flo, out_fhi = lo.copy(), hi.copy(), f_lo.copy(), f_hi.copy()
     for _ in range(iterations):
         with np.errstate(divide='ignore', invalid='ignore'):
             x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
         x = np.where(np.isfinite(x) & (x > lo) & (x < hi), x, 0.5 * (lo + hi))
-        f, _, _ = section_residual(phi0, phi_dot0, x, params)
+        f, _, _ = section_residual(phi0, phi_dot0, x, params, backend)
         f = np.where(np.isfinite(f), f, -1.0)  # treat a failed cycle as past the root
         pos = f > 0.0
         lo, f_lo = np.where(pos, x, lo), np.where(pos, f, f_lo)
@@ -154,6 +173,16 @@ def refine_impulse(phi0, phi_dot0, lo, hi, params, iterations=60, tol=1e-14):
         side = np.where(pos, 1, -1)
         if np.all(hi - lo <= tol * hi):
             break
+        # An element whose bracket has closed stops (its result does not depend on the batch).
+        live = hi - lo > tol * hi
+        if not live.all():
+            done = ~live
+            out_lo[todo[done]], out_hi[todo[done]] = lo[done], hi[done]
+            out_flo[todo[done]], out_fhi[todo[done]] = f_lo[done], f_hi[done]
+            todo, phi0, phi_dot0 = todo[live], phi0[live], phi_dot0[live]
+            lo, hi, f_lo, f_hi, side = lo[live], hi[live], f_lo[live], f_hi[live], side[live]
+    out_lo[todo], out_hi[todo], out_flo[todo], out_fhi[todo] = lo, hi, f_lo, f_hi
+    lo, hi, f_lo, f_hi = out_lo, out_hi, out_flo, out_fhi
     with np.errstate(divide='ignore', invalid='ignore'):
         x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
     return np.where(np.isfinite(x) & (x >= lo) & (x <= hi), x, 0.5 * (lo + hi))
@@ -178,33 +207,54 @@ class FixedPointSolution:
     bracketed: np.ndarray
 
 
-def solve_fixed_points(phi0, phi_dot0, params, tol=RESIDUAL_TOL):
+def solve_fixed_points(phi0, phi_dot0, params, tol=RESIDUAL_TOL, backend='numba'):
     """beta* for many take-off states at once (1-D arrays): impulse scan, regula falsi on
-    eq 16's reduced residual, then Newton on the full map Gamma(z0; beta) - z0."""
+    eq 16's reduced residual, then Newton on the full map Gamma(z0; beta) - z0.
+
+    backend 'numba': the whole search of every cell in one compiled call; 'numpy': the
+    vectorised reference."""
     p = params
     phi0 = np.asarray(phi0, dtype=float).ravel()
     w0 = np.asarray(phi_dot0, dtype=float).ravel()
     n = phi0.size
+    if check_backend(backend) == 'numba':
+        k = _kernels()
+        out = np.empty((7, n))
+        bounds = np.array(
+            [TORQUE_BOUNDS[0], IMPULSE_BOUNDS[0], TORQUE_BOUNDS[1], IMPULSE_BOUNDS[1]]
+        )
+        k.solve_cells(
+            phi0, w0, kernel_params(p), np.geomspace(*IMPULSE_SCAN, 24), bounds, tol, out
+        )
+        return FixedPointSolution(
+            torque=out[0],
+            impulse_limit=out[1],
+            residual=out[2],
+            converged=out[3] != 0.0,
+            flags=out[4].astype(np.int64),
+            iterations=out[5].astype(np.int64),
+            bracketed=out[6] != 0.0,
+        )
     valid = np.isfinite(phi0) & np.isfinite(w0)
     torque = np.full(n, np.nan)
     impulse = np.full(n, np.nan)
     bracketed = np.zeros(n, dtype=bool)
     idx = np.flatnonzero(valid)
     if idx.size:
-        lo, hi, found = impulse_scan(phi0[idx], w0[idx], p)
+        lo, hi, found = impulse_scan(phi0[idx], w0[idx], p, backend=backend)
         bracketed[idx] = found
         idx = idx[found]
     if idx.size:
-        dz = refine_impulse(phi0[idx], w0[idx], lo[found], hi[found], p)
-        t = energy_torque(phi0[idx], w0[idx], dz, p)
+        dz = refine_impulse(phi0[idx], w0[idx], lo[found], hi[found], p, backend=backend)
+        t = energy_torque(phi0[idx], w0[idx], dz, p, backend=backend)
         torque[idx], impulse[idx] = t, dz
-    sol = polish_fixed_points(phi0, w0, torque, impulse, p, tol=tol)
+    sol = polish_fixed_points(phi0, w0, torque, impulse, p, tol=tol, backend=backend)
     sol.bracketed = bracketed
     return sol
 
 
 def polish_fixed_points(
-    phi0, phi_dot0, torque, impulse_limit, params, tol=RESIDUAL_TOL, max_iter=12
+    phi0, phi_dot0, torque, impulse_limit, params, tol=RESIDUAL_TOL, max_iter=12, backend='numba'
 ):
     """Damped Newton on Gamma(z0; beta) - z0 for beta = (T, dzeta), finite-difference Jacobian.
 
@@ -234,7 +284,7 @@ def polish_fixed_points(
         d = np.concatenate([xs[:, 1], xs[:, 1], xs[:, 1] + dx[:, 1]])
         ph = np.tile(phi0[idx], 3)
         ww = np.tile(w0[idx], 3)
-        res = return_map(ph, ww, t, d, p)
+        res = return_map(ph, ww, t, d, p, backend=backend)
         r_phi, r_w = _residual(res, ph, ww)
         r = np.stack([r_phi, r_w], axis=1).reshape(3, m, 2)
         fatal = ((res.flags & FATAL) != 0).reshape(3, m).any(axis=0)
@@ -287,11 +337,11 @@ def polish_fixed_points(
     )
 
 
-def solve_fixed_point_scipy(phi0, phi_dot0, params, guess):
+def solve_fixed_point_scipy(phi0, phi_dot0, params, guess, backend='numba'):
     """One fixed point with scipy.optimize.root (hybr) on the same map; (T, dzeta, ok)."""
 
     def residual(x):
-        res = return_map(phi0, phi_dot0, x[0], x[1], params)
+        res = return_map(phi0, phi_dot0, x[0], x[1], params, backend=backend)
         if res.flags[0] & FATAL:
             return np.array([1e3, 1e3])
         return np.array([res.phi[0] - phi0, res.phi_dot[0] - phi_dot0])
@@ -365,13 +415,13 @@ class FixedPointGrid:
         return out
 
 
-def solve_cells(phi0, phi_dot0, params, classify=True):
+def solve_cells(phi0, phi_dot0, params, classify=True, backend='numba'):
     """Fixed point, stability, status and cycle figures for flat arrays of take-off states."""
     p = params
     phi0 = np.asarray(phi0, dtype=float).ravel()
     w0 = np.asarray(phi_dot0, dtype=float).ravel()
     n = phi0.size
-    sol = solve_fixed_points(phi0, w0, p)
+    sol = solve_fixed_points(phi0, w0, p, backend=backend)
     out = dict(
         torque=np.where(sol.converged, sol.torque, np.nan),
         impulse_limit=np.where(sol.converged, sol.impulse_limit, np.nan),
@@ -393,8 +443,8 @@ def solve_cells(phi0, phi_dot0, params, classify=True):
     idx = np.flatnonzero(sol.converged)
     if idx.size:
         t, dz = sol.torque[idx], sol.impulse_limit[idx]
-        st = fixed_point_stability(phi0[idx], w0[idx], t, dz, p)
-        res = return_map(phi0[idx], w0[idx], t, dz, p)
+        st = fixed_point_stability(phi0[idx], w0[idx], t, dz, p, backend=backend)
+        res = return_map(phi0[idx], w0[idx], t, dz, p, backend=backend)
         out['eig_max_abs'][idx] = st.eig_max_abs
         out['eig_step_change'][idx] = st.step_change
         out['speed'][idx] = res.distance / res.period
@@ -417,6 +467,7 @@ def solve_cells(phi0, phi_dot0, params, classify=True):
                 out['torque'][unstable],
                 out['impulse_limit'][unstable],
                 p,
+                backend=backend,
             )
     out['status'] = status
     out['orbit'] = orbit
@@ -425,18 +476,28 @@ def solve_cells(phi0, phi_dot0, params, classify=True):
 
 
 def _solve_task(args):
-    phi0, w0, params_dict, classify = args
-    return solve_cells(phi0, w0, MapParams(**params_dict), classify=classify)
+    phi0, w0, params_dict, classify, backend = args
+    return solve_cells(phi0, w0, MapParams(**params_dict), classify=classify, backend=backend)
 
 
 def fixed_point_grid(
-    angles, energies, params=None, processes=1, chunk_size=256, progress=False, classify=True
+    angles,
+    energies,
+    params=None,
+    processes=1,
+    chunk_size=256,
+    progress=False,
+    classify=True,
+    backend='numba',
 ):
     """Fixed points, stability and status on the grid angles x energies (1-D arrays).
 
-    Cells are solved in chunks of `chunk_size`, over a multiprocessing pool when
-    processes > 1 (each cell is independent: the impulse scan needs no neighbour guess).
+    Cells are solved in chunks of `chunk_size` (each cell is independent: the impulse scan
+    needs no neighbour guess), on `processes` workers: threads of this process with backend
+    'numba' (the compiled search releases the GIL), a spawned multiprocessing pool with
+    'numpy'. Chunks are interleaved so each has a similar mix of cells.
     """
+    check_backend(backend)
     p = MapParams.default() if params is None else params
     angles = np.asarray(angles, dtype=float)
     energies = np.asarray(energies, dtype=float)
@@ -449,10 +510,18 @@ def fixed_point_grid(
         np.arange(phi0.size) % max(1, int(np.ceil(phi0.size / chunk_size))), kind='stable'
     )
     tasks = [
-        (phi0[order[i : i + chunk_size]], w0[order[i : i + chunk_size]], p.as_dict(), classify)
+        (
+            phi0[order[i : i + chunk_size]],
+            w0[order[i : i + chunk_size]],
+            p.as_dict(),
+            classify,
+            backend,
+        )
         for i in range(0, phi0.size, chunk_size)
     ]
-    results = _map_tasks(_solve_task, tasks, processes, progress, 'fixed points')
+    results = _map_tasks(
+        _solve_task, tasks, processes, progress, 'fixed points', threads=backend == 'numba'
+    )
     flat = {}
     for key in results[0]:
         values = np.concatenate([r[key] for r in results])
@@ -462,14 +531,22 @@ def fixed_point_grid(
     return FixedPointGrid(angles=angles, energies=energies, **flat)
 
 
-def _map_tasks(func, tasks, processes, progress, label):
+def _map_tasks(func, tasks, processes, progress, label, threads=False):
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(tasks), desc=label, unit='chunk')
     results = []
-    if processes > 1 and len(tasks) > 1:
+    if processes > 1 and len(tasks) > 1 and threads:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(processes) as pool:
+            for out in pool.map(func, tasks):
+                results.append(out)
+                if bar:
+                    bar.update()
+    elif processes > 1 and len(tasks) > 1:
         import multiprocessing
 
         ctx = multiprocessing.get_context('spawn')

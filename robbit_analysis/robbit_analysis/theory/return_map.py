@@ -23,11 +23,14 @@ flight already charges the flywheel; `torque_gating='contact'` gives the paper's
 "torque from touchdown" instead). Angles follow DESIGN.md: phi = 0 with the centre of mass
 below the disc centre, forward rolling has phi_dot < 0, take-off angles of forward gaits < 0.
 
-Everything is vectorised over numpy arrays (states and controls broadcast together). Units SI:
+Everything is vectorised over numpy arrays (states and controls broadcast together). Two
+backends give the same results to round-off: 'numba' (default) runs each cell's cycle in
+compiled code (theory/compiled.py), 'numpy' is the vectorised reference below. Units SI:
 rad, rad/s, N*m, N*m*s, s, m, J.
 """
 
 from dataclasses import dataclass, fields, replace
+import functools
 import math
 
 import numpy as np
@@ -250,6 +253,7 @@ def _first_touchdown(phi0, rate0, alpha, t_on, y0, vy0, p):
     hi = ts[rows, idx]
     lo = np.where(idx > 0, ts[rows, np.maximum(idx - 1, 0)], 0.0)
     t = hi.copy()
+    done = np.zeros(t.shape, dtype=bool)
     for _ in range(40):
         ph, rate = _flight_phi(t, phi0, rate0, alpha, t_on)
         f = y0 + vy0 * t - 0.5 * g * t**2 + a * np.cos(ph) - r
@@ -261,10 +265,12 @@ def _first_touchdown(phi0, rate0, alpha, t_on, y0, vy0, p):
             newton = t - f / df
         inside = (newton > lo) & (newton < hi) & np.isfinite(newton)
         t_new = np.where(inside, newton, 0.5 * (lo + hi))
-        if np.all(np.abs(t_new - t) <= 1e-15 + 1e-13 * t):
-            t = t_new
+        # An element stops once converged, so its result does not depend on the batch.
+        converged = np.abs(t_new - t) <= 1e-15 + 1e-13 * t
+        t = np.where(done, t, t_new)
+        done |= converged
+        if done.all():
             break
-        t = t_new
     return t
 
 
@@ -373,12 +379,15 @@ def _takeoff_flight_impact(phi0, w0, torque, dzeta, p):
     monitor.add(
         phi, w, stance_acceleration(phi, w, np.where(hold_left > 0, 0.0, torque), p), p, live
     )
-    n_hold = math.ceil(float(np.max(np.where(live, hold_left, 0.0), initial=0.0)) / p.step)
-    if n_hold > 0:
-        h1 = hold_left / n_hold
-        for _ in range(n_hold):
-            phi, w = _rk4(phi, w, zero, h1, p)
-            monitor.add(phi, w, stance_acceleration(phi, w, zero, p), p, live & (h1 > 0))
+    # Each element splits its own hold-off into ceil(hold_left / step) equal RK4 steps.
+    n_hold = np.ceil(hold_left / p.step)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        h1 = np.where(n_hold > 0, hold_left / n_hold, 0.0)
+    for i in range(int(np.max(n_hold, initial=0.0))):
+        on = i < n_hold
+        phi_new, w_new = _rk4(phi, w, zero, h1, p)
+        phi, w = np.where(on, phi_new, phi), np.where(on, w_new, w)
+        monitor.add(phi, w, stance_acceleration(phi, w, zero, p), p, live & on)
     c.vx0, c.t_f, c.phi_td, c.w_td_minus, c.w_td = vx0, t_f, phi_td, w_td_minus, w_td
     c.impact_n, c.impact_t, c.omega_td, c.flywheel_rate = (
         impact_n,
@@ -440,14 +449,17 @@ def _charge(phi, w, torque, live, event, p, monitor, abort=None):
     value, rate = event(idx, t0, ph0, ww0, stance_acceleration(ph0, ww0, tq, p))
     with np.errstate(divide='ignore', invalid='ignore'):
         s = np.clip(np.nan_to_num(-value / rate), 0.0, h)
+    done = np.zeros(s.shape, dtype=bool)
     for _ in range(8):
         ph_e, ww_e = _rk4(ph0, ww0, tq, s, p)
         value, rate = event(idx, t0 + s, ph_e, ww_e, stance_acceleration(ph_e, ww_e, tq, p))
         with np.errstate(divide='ignore', invalid='ignore'):
             s_new = np.clip(np.nan_to_num(s - value / rate), 0.0, h)
-        converged = np.all(np.abs(s_new - s) <= 1e-16)
-        s = s_new
-        if converged:
+        # Per element: a converged step length stays (batch-independent results).
+        converged = np.abs(s_new - s) <= 1e-16
+        s = np.where(done, s, s_new)
+        done |= converged
+        if done.all():
             break
     ph_e, ww_e = _rk4(ph0, ww0, tq, s, p)
     monitor.add_at(idx, ph_e, ww_e, stance_acceleration(ph_e, ww_e, tq, p), p)
@@ -491,15 +503,67 @@ def _as_arrays(*values):
     return [np.array(v, dtype=float).ravel() for v in arrays]
 
 
-def return_map(phi0, phi_dot0, torque, impulse_limit, params=None):
+BACKENDS = ('numba', 'numpy')
+
+
+def check_backend(backend):
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
+    return backend
+
+
+def _kernels():
+    """The compiled kernels (imported on first use: importing numba costs ~0.5 s)."""
+    from robbit_analysis.theory import compiled
+
+    return compiled
+
+
+@functools.lru_cache(maxsize=32)
+def kernel_params(p):
+    """Parameter vector of the compiled kernels for MapParams p (read-only, cached)."""
+    vector = _kernels().map_vector(p)
+    vector.setflags(write=False)
+    return vector
+
+
+def _compiled_map(phi0, w0, torque, dzeta, p, mode):
+    """Run the compiled cycle on flat float arrays; (MapResult, raw output rows)."""
+    k = _kernels()
+    out = np.empty((k.N_OUT, phi0.size))
+    k.map_cells(phi0, w0, torque, dzeta, kernel_params(p), mode, out)
+    result = MapResult(
+        phi=out[k.O_PHI],
+        phi_dot=out[k.O_PHI_DOT],
+        flags=out[k.O_FLAGS].astype(np.int64),
+        flight_time=out[k.O_FLIGHT],
+        stance_time=out[k.O_STANCE],
+        period=out[k.O_PERIOD],
+        distance=out[k.O_DISTANCE],
+        touchdown_phi=out[k.O_TD_PHI],
+        touchdown_phi_dot_minus=out[k.O_TD_W_MINUS],
+        touchdown_phi_dot_plus=out[k.O_TD_W_PLUS],
+        impact_normal=out[k.O_IMPACT_N],
+        impact_tangential=out[k.O_IMPACT_T],
+        min_normal_force=out[k.O_MIN_NORMAL],
+        max_friction_ratio=out[k.O_MAX_RATIO],
+        omega_rel_touchdown=out[k.O_OMEGA_TD],
+    )
+    return result, out
+
+
+def return_map(phi0, phi_dot0, torque, impulse_limit, params=None, backend='numba'):
     """One cycle Gamma(phi0, phi_dot0; T, dzeta_lim) for arrays that broadcast together.
 
     phi0 [rad], phi_dot0 [rad/s]: rolling state just before take-off; torque T [N*m] at the
     flywheel; impulse_limit dzeta_lim [N*m*s]. The stance ends when the transferred impulse
     would reach dzeta_lim (the controller's brake). Returns a MapResult (1-D arrays).
+    backend: 'numba' (compiled, default) or 'numpy' (the reference).
     """
     p = MapParams.default() if params is None else params
     phi0, w0, torque, dzeta = _as_arrays(phi0, phi_dot0, torque, impulse_limit)
+    if check_backend(backend) == 'numba':
+        return _compiled_map(phi0, w0, torque, dzeta, p, _kernels().MODE_IMPULSE)[0]
     c = _takeoff_flight_impact(phi0, w0, torque, dzeta, p)
     k = p.impulse_gain
     charge_rate = c.torque / p.flywheel_inertia
@@ -515,7 +579,7 @@ def return_map(phi0, phi_dot0, torque, impulse_limit, params=None):
     return _finish(c, phi_e, w_e, tau, reached, p)
 
 
-def angle_section_map(phi0, phi_dot0, torque, impulse_limit, params=None):
+def angle_section_map(phi0, phi_dot0, torque, impulse_limit, params=None, backend='numba'):
     """The paper's fixed-point cycle (eq 16): the stance stops when phi first comes back down
     to phi0, and the impulse the flywheel would then transfer is reported.
 
@@ -524,6 +588,10 @@ def angle_section_map(phi0, phi_dot0, torque, impulse_limit, params=None):
     """
     p = MapParams.default() if params is None else params
     phi0, w0, torque, dzeta = _as_arrays(phi0, phi_dot0, torque, impulse_limit)
+    if check_backend(backend) == 'numba':
+        k = _kernels()
+        result, out = _compiled_map(phi0, w0, torque, dzeta, p, k.MODE_ANGLE)
+        return result, out[k.O_IMPULSE]
     c = _takeoff_flight_impact(phi0, w0, torque, dzeta, p)
     target = c.phi0
 

@@ -18,7 +18,7 @@ from robbit_analysis.theory.return_map import FATAL, MapParams, flag_reason, ret
 DEFAULT_STEPS = (1e-5, 1e-6)
 
 
-def map_jacobian(phi0, phi_dot0, torque, impulse_limit, params, step=1e-5):
+def map_jacobian(phi0, phi_dot0, torque, impulse_limit, params, step=1e-5, backend='numba'):
     """A (n, 2, 2) of eq 18 by central differences; NaN where the map is not computable.
 
     step: absolute in phi [rad]; in phi_dot it is step * max(1, |phi_dot|) [rad/s].
@@ -32,7 +32,7 @@ def map_jacobian(phi0, phi_dot0, torque, impulse_limit, params, step=1e-5):
     hw = step * np.maximum(1.0, np.abs(w0))
     phis = np.concatenate([phi0 + hp, phi0 - hp, phi0, phi0])
     ws = np.concatenate([w0, w0, w0 + hw, w0 - hw])
-    res = return_map(phis, ws, np.tile(torque, 4), np.tile(dz, 4), params)
+    res = return_map(phis, ws, np.tile(torque, 4), np.tile(dz, 4), params, backend=backend)
     bad = ((res.flags & FATAL) != 0).reshape(4, n).any(axis=0)
     out_phi = res.phi.reshape(4, n)
     out_w = res.phi_dot.reshape(4, n)
@@ -66,11 +66,13 @@ class Stability:
     jacobian: np.ndarray
 
 
-def fixed_point_stability(phi0, phi_dot0, torque, impulse_limit, params, steps=DEFAULT_STEPS):
+def fixed_point_stability(
+    phi0, phi_dot0, torque, impulse_limit, params, steps=DEFAULT_STEPS, backend='numba'
+):
     """Eigenvalues of the linearised map at fixed points, with a two-step convergence check."""
     results = []
     for step in steps:
-        jac = map_jacobian(phi0, phi_dot0, torque, impulse_limit, params, step)
+        jac = map_jacobian(phi0, phi_dot0, torque, impulse_limit, params, step, backend)
         results.append((jac, eigenvalues_2x2(jac)))
     (_, lam_a), (jac_b, lam_b) = results[0], results[-1]
     change = np.max(np.abs(lam_a - lam_b), axis=1)
@@ -79,7 +81,7 @@ def fixed_point_stability(phi0, phi_dot0, torque, impulse_limit, params, steps=D
     )
 
 
-def iterate_map(phi0, phi_dot0, torque, impulse_limit, params, n_iter):
+def iterate_map(phi0, phi_dot0, torque, impulse_limit, params, n_iter, backend='numba'):
     """Iterate Gamma n_iter times with a fixed control; returns (phis, phi_dots, flags)
     with shape (n_iter + 1, n); once a cycle fails, its entries are NaN."""
     phi = np.asarray(phi0, dtype=float).ravel().copy()
@@ -90,7 +92,14 @@ def iterate_map(phi0, phi_dot0, torque, impulse_limit, params, n_iter):
     flags = np.zeros(phi.size, dtype=np.int64)
     for _ in range(n_iter):
         alive = flags == 0
-        res = return_map(np.where(alive, phi, -0.5), np.where(alive, w, -1.0), torque, dz, params)
+        res = return_map(
+            np.where(alive, phi, -0.5),
+            np.where(alive, w, -1.0),
+            torque,
+            dz,
+            params,
+            backend=backend,
+        )
         fatal = alive & ((res.flags & FATAL) != 0)
         flags[fatal] = res.flags[fatal]
         phi = np.where(flags == 0, res.phi, np.nan)
@@ -100,17 +109,19 @@ def iterate_map(phi0, phi_dot0, torque, impulse_limit, params, n_iter):
     return np.array(phis), np.array(ws), flags
 
 
-def map_power(phi, phi_dot, torque, impulse_limit, params, k):
+def map_power(phi, phi_dot, torque, impulse_limit, params, k, backend='numba'):
     """Gamma^k: k cycles with a fixed control; returns (phi, phi_dot, flags)."""
     flags = np.zeros(np.size(phi), dtype=np.int64)
     for _ in range(k):
-        res = return_map(phi, phi_dot, torque, impulse_limit, params)
+        res = return_map(phi, phi_dot, torque, impulse_limit, params, backend=backend)
         flags |= res.flags
         phi, phi_dot = res.phi, res.phi_dot
     return phi, phi_dot, flags
 
 
-def periodic_orbit(phi, phi_dot, torque, impulse_limit, params, k, iterations=8, step=1e-6):
+def periodic_orbit(
+    phi, phi_dot, torque, impulse_limit, params, k, iterations=8, step=1e-6, backend='numba'
+):
     """Newton on Gamma^k(z) = z from z (vectorised); returns (phi, phi_dot, residual,
     eig_max_abs of the k-cycle, flags)."""
     phi, w, torque, dz = (
@@ -125,7 +136,9 @@ def periodic_orbit(phi, phi_dot, torque, impulse_limit, params, k, iterations=8,
     for it in range(iterations + 1):
         ph = np.concatenate([phi, phi + step, phi, phi - step, phi])
         ww = np.concatenate([w, w, w + hw, w, w - hw])
-        out_p, out_w, fl = map_power(ph, ww, np.tile(torque, 5), np.tile(dz, 5), params, k)
+        out_p, out_w, fl = map_power(
+            ph, ww, np.tile(torque, 5), np.tile(dz, 5), params, k, backend
+        )
         out_p, out_w, fl = out_p.reshape(5, n), out_w.reshape(5, n), fl.reshape(5, n)
         flags = np.bitwise_or.reduce(fl, axis=0)
         r = np.stack([out_p[0] - phi, out_w[0] - w], axis=1)
@@ -146,7 +159,15 @@ def periodic_orbit(phi, phi_dot, torque, impulse_limit, params, k, iterations=8,
 
 
 def classify_unstable(
-    phi0, phi_dot0, torque, impulse_limit, params=None, n_iter=100, perturbation=1e-3, max_period=2
+    phi0,
+    phi_dot0,
+    torque,
+    impulse_limit,
+    params=None,
+    n_iter=100,
+    perturbation=1e-3,
+    max_period=2,
+    backend='numba',
 ):
     """Where the map goes from an unstable fixed point, by iterating it (paper III-B).
 
@@ -166,7 +187,7 @@ def classify_unstable(
     labels = np.full(n, 'unsettled', dtype=object)
     if n == 0:
         return []
-    jac = map_jacobian(phi0, w0, torque, dz, p, 1e-5)
+    jac = map_jacobian(phi0, w0, torque, dz, p, 1e-5, backend)
     ok = np.all(np.isfinite(jac), axis=(1, 2))
     labels[~ok] = 'not_computable'
     jac = np.where(ok[:, None, None], jac, np.eye(2))
@@ -182,7 +203,7 @@ def classify_unstable(
     for _ in range(n_iter):
         if cur.size == 0:
             break
-        res = return_map(phi, w, torque[cur], dz[cur], p)
+        res = return_map(phi, w, torque[cur], dz[cur], p, backend=backend)
         # Admissibility matters here: a cycle that would lift off or slip in the sim ends
         # the orbit as much as a fatal one.
         failed = res.flags != 0
@@ -206,9 +227,11 @@ def classify_unstable(
         if sel.size == 0:
             break
         idx = cur[sel]
-        ph, ww, residual, eig, flags = periodic_orbit(phi[sel], w[sel], torque[idx], dz[idx], p, k)
+        ph, ww, residual, eig, flags = periodic_orbit(
+            phi[sel], w[sel], torque[idx], dz[idx], p, k, backend=backend
+        )
         # A k-cycle must not be the fixed point itself (or a shorter cycle).
-        ph1, ww1, _ = map_power(ph, ww, torque[idx], dz[idx], p, 1)
+        ph1, ww1, _ = map_power(ph, ww, torque[idx], dz[idx], p, 1, backend)
         distinct = np.abs(ph1 - ph) + np.abs(ww1 - ww) > 1e-6
         confirmed = (residual < 1e-9) & (eig < 1.0) & (flags == 0) & distinct
         labels[idx[confirmed]] = f'period-{k}'
@@ -216,7 +239,9 @@ def classify_unstable(
     sel = np.flatnonzero(todo)
     if sel.size:
         idx = cur[sel]
-        ph, ww, residual, eig, flags = periodic_orbit(phi[sel], w[sel], torque[idx], dz[idx], p, 1)
+        ph, ww, residual, eig, flags = periodic_orbit(
+            phi[sel], w[sel], torque[idx], dz[idx], p, 1, backend=backend
+        )
         away = (np.abs(ph - phi0[idx]) > 1e-6) | (np.abs(ww - w0[idx]) > 1e-6)
         confirmed = (residual < 1e-9) & (eig < 1.0) & (flags == 0) & away
         labels[idx[confirmed]] = 'period-1'
