@@ -1,7 +1,9 @@
 """Benchmark of the theory tools: fixed points per second, the Fig 4 grid, sweep run*steps/s.
 
     python bench/bench_theory.py            # projection of the 150 x 150 grid from 60 x 60
-    python bench/bench_theory.py --full     # run the 150 x 150 grid itself (a few minutes)
+    python bench/bench_theory.py --full     # run the 150 x 150 grid itself
+
+Both backends: the numpy reference and the compiled kernels, in the same process.
 
 Prints figures; asserts nothing about time (STYLE.md). Results go to bench_results/
 (ignored by git) when --out is given.
@@ -28,28 +30,50 @@ ANGLES = (-1.4, -0.1)
 ENERGIES = (0.05, 1.5)
 
 
-def bench_map():
+def bench_map(backend, n=2000, threads=1):
+    """Return map cycles/s on a batch of n random take-off states (Fig 4 region)."""
     p = MapParams.default()
     rng = np.random.default_rng(0)
-    phi = rng.uniform(-1.0, -0.3, 2000)
-    w = rng.uniform(-4.0, -2.0, 2000)
+    phi = rng.uniform(-1.0, -0.3, n)
+    w = rng.uniform(-4.0, -2.0, n)
+    return_map(phi[:2], w[:2], 0.25, 0.055, p, backend=backend)  # compile / load
     start = time.perf_counter()
-    return_map(phi, w, 0.25, 0.055, p)
+    cpu = time.process_time()
+    if threads == 1:
+        return_map(phi, w, 0.25, 0.055, p, backend=backend)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        parts = np.array_split(np.arange(n), threads)
+        with ThreadPoolExecutor(threads) as pool:
+            list(
+                pool.map(
+                    lambda i: return_map(phi[i], w[i], 0.25, 0.055, p, backend=backend), parts
+                )
+            )
     wall = time.perf_counter() - start
-    print(f'return map: {2000 / wall:,.0f} cycles/s (batch of 2000, one core)')
+    cpu = time.process_time() - cpu
+    print(
+        f'return map [{backend}]: {n / wall:,.0f} cycles/s (batch of {n}, {threads} thread(s); '
+        f'{n / cpu:,.0f} per CPU-s)'
+    )
+    return n / wall
 
 
-def bench_grid(n, processes):
+def bench_grid(n, processes, backend):
     p = MapParams.default()
     angles = np.linspace(*ANGLES, n)
     energies = np.linspace(*ENERGIES, n)
+    chunk = 512 if backend == 'numpy' else 256
     start = time.perf_counter()
-    grid = fixed_point_grid(angles, energies, p, processes=processes, chunk_size=512)
+    grid = fixed_point_grid(
+        angles, energies, p, processes=processes, chunk_size=chunk, backend=backend
+    )
     wall = time.perf_counter() - start
     cells = n * n
     found = int(np.isin(grid.status, ('stable', 'unstable')).sum())
     print(
-        f'fixed points {n}x{n} on {processes} process(es): {wall:.1f} s, '
+        f'fixed points [{backend}] {n}x{n} on {processes} worker(s): {wall:.1f} s, '
         f'{cells / wall:.0f} cells/s, {found / wall:.0f} admissible fixed points/s '
         f'({found} of {cells} cells)'
     )
@@ -85,19 +109,27 @@ def main():
     parser.add_argument('--no-dask', action='store_true')
     args = parser.parse_args()
     cores = os.cpu_count() or 1
-    print(f'machine: {cores} core(s)')
-    bench_map()
-    per_cell = bench_grid(30, 1)
-    print(f'  -> 150x150 on 1 core: {per_cell * 22500 / 60:.1f} min (projected)')
+    print(f'machine: {cores} core(s), load average {os.getloadavg()[0]:.2f}')
+    ref = bench_map('numpy')
+    fast = bench_map('numba', n=20000)
+    print(f'  -> compiled / numpy: {fast / ref:.1f}x (same process); target >= 300 k cycles/s')
+    bench_map('numba', n=20000, threads=cores)
+    per_cell = bench_grid(20, 1, 'numpy')
+    print(f'  -> numpy 150x150 on 1 core: {per_cell * 22500 / 60:.1f} min (projected)')
+    per_cell = bench_grid(30, 1, 'numba')
+    print(f'  -> numba 150x150 on 1 core: {per_cell * 22500:.0f} s (projected)')
     if args.full:
-        per_cell = bench_grid(150, cores)
-        print(f'  -> 150x150 on {cores} cores: {per_cell * 22500 / 60:.1f} min (measured)')
-    else:
-        per_cell = bench_grid(60, cores)
+        per_cell = bench_grid(150, cores, 'numba')
         print(
-            f'  -> 150x150 on {cores} cores: {per_cell * 22500 / 60:.1f} min (projected '
-            'from 60x60; target <= 10 min)'
+            f'  -> 150x150 on {cores} threads: {per_cell * 22500:.0f} s (measured; target <= 60 s)'
         )
+    else:
+        per_cell = bench_grid(60, cores, 'numba')
+        print(
+            f'  -> 150x150 on {cores} threads: {per_cell * 22500:.0f} s (projected from 60x60; '
+            'target <= 60 s)'
+        )
+    print(f'load average {os.getloadavg()[0]:.2f}')
     bench_sweep(64, 2.0, f'{cores} local processes', workers=cores)
     if not args.no_dask:
         from distributed import LocalCluster

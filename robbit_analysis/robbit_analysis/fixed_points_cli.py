@@ -7,6 +7,8 @@ takeoff_energy, torque, impulse_limit, eig_max_abs, status; then orbit, phi_dot,
 eig_step_change, speed, impulse_per_distance, period, flight_fraction) and the maps
 DIR/fp_torque.png (paper Fig 4a), DIR/fp_impulse.png (Fig 4b) and DIR/fp_stability.png
 (Fig 5a: |lambda|max, unstable points dotted). ROS-free; see robbit_analysis.theory.
+Workers are threads (the compiled search releases the GIL); --backend numpy runs the
+reference on processes. matplotlib is imported only to plot.
 """
 
 import argparse
@@ -161,6 +163,13 @@ def build_parser():
         action='store_true',
         help='skip iterating unstable points to find their orbits',
     )
+    parser.add_argument(
+        '--backend',
+        choices=('numba', 'numpy'),
+        default='numba',
+        help="'numba': compiled search on threads (default); 'numpy': the reference, on "
+        'processes (same results to round-off)',
+    )
     parser.add_argument('--no-plot', action='store_true')
     parser.add_argument('--no-progress', action='store_true')
     return parser
@@ -211,6 +220,7 @@ def main(argv=None):
         chunk_size=args.chunk_size,
         progress=not args.no_progress,
         classify=not args.no_classify,
+        backend=args.backend,
     )
     wall = time.perf_counter() - start
     write_csv(grid, out / 'fixed_points.csv')

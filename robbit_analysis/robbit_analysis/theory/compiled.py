@@ -134,15 +134,21 @@ def _shifted(s, c, phi, d):
     """(sin, cos) of phi = phi_base + d from s, c of phi_base, for the RK4 stage angles.
 
     |d| <= 0.1 (one step's turn; always in stance): angle addition with sin d and cos d - 1
-    by their Taylor series to d^9 and d^10 (truncation < 3e-17 relative), so a stage costs
-    no libm call; the result differs from sin(phi), cos(phi) by about an ulp. Else libm.
+    by their Taylor series (to d^5 and d^6 for |d| <= 0.01, else to d^9 and d^10; truncation
+    < 3e-17 relative), so a stage costs no libm call; the result differs from sin(phi),
+    cos(phi) by about an ulp. Else libm.
     """
-    if abs(d) > 0.1:
-        return math.sin(phi), math.cos(phi)
     z = d * d
-    # Taylor coefficients as products (a division in this chain would cost its latency)
-    sd = d * (1.0 + z * (_S3 + z * (_S5 + z * (_S7 + z * _S9))))
-    cm1 = z * (_C2 + z * (_C4 + z * (_C6 + z * (_C8 + z * _C10))))
+    if abs(d) <= 0.01:
+        # short series (truncation < 2e-18 relative): a shorter dependency chain per stage
+        sd = d * (1.0 + z * (_S3 + z * _S5))
+        cm1 = z * (_C2 + z * (_C4 + z * _C6))
+    elif abs(d) <= 0.1:
+        # Taylor coefficients as products (a division in this chain would cost its latency)
+        sd = d * (1.0 + z * (_S3 + z * (_S5 + z * (_S7 + z * _S9))))
+        cm1 = z * (_C2 + z * (_C4 + z * (_C6 + z * (_C8 + z * _C10))))
+    else:
+        return math.sin(phi), math.cos(phi)
     return s + (s * cm1 + c * sd), c + (c * cm1 - s * sd)
 
 
