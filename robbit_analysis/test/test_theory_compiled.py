@@ -60,7 +60,7 @@ def test_return_map_equals_the_reference_on_the_theory_states(fixed_points):
         np.testing.assert_allclose(imp_got, imp_ref, rtol=1e-10, atol=1e-13)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     cells=st.lists(
         st.tuples(
@@ -70,7 +70,7 @@ def test_return_map_equals_the_reference_on_the_theory_states(fixed_points):
             st.floats(-0.01, 0.25),
         ),
         min_size=1,
-        max_size=12,
+        max_size=20,
     ),
     gating=st.sampled_from(['hold', 'contact']),
     friction=st.floats(0.2, 3.0),
@@ -90,6 +90,20 @@ def test_random_cycles_equal_the_reference(cells, gating, friction, hold_time, n
     got_a, imp_got = angle_section_map(phi0, w0, torque, dz, params, backend='numba')
     assert_same_result(ref_a, got_a, rtol=1e-9, atol=1e-11)
     np.testing.assert_allclose(imp_got, imp_ref, rtol=1e-9, atol=1e-12)
+    # The lanes of map_cells (return_map) and the cell-by-cell `_cycle` (the fixed-point
+    # search) give the same bits.
+    from robbit_analysis.theory import compiled
+    from robbit_analysis.theory.return_map import kernel_params
+
+    for mode in (compiled.MODE_IMPULSE, compiled.MODE_ANGLE, compiled.MODE_HOLD):
+        lanes = np.empty((compiled.N_OUT, phi0.size))
+        cells = np.empty((compiled.N_OUT, phi0.size))
+        args = (phi0, w0, torque, dz, kernel_params(params), mode)
+        compiled.map_cells(*args, lanes)
+        compiled.map_cells_scalar(*args, cells)
+        np.testing.assert_array_equal(
+            lanes[: compiled.O_W_HOLD + 1], cells[: compiled.O_W_HOLD + 1]
+        )
     # One implementation for 1 and N: a cell alone gives what it gives in the batch.
     for backend, batch in (('numba', got), ('numpy', ref)):
         alone = return_map(phi0[-1], w0[-1], torque[-1], dz[-1], params, backend=backend)

@@ -67,8 +67,17 @@ MODE_HOLD = 2  # stop at the end of the torque hold-off (energy_torque)
     O_IMPULSE,  # angle section: impulse the flywheel would transfer at the return to phi0
     O_PHI_HOLD,
     O_W_HOLD,
-) = range(18)
-N_OUT = 18
+    # internal: the cell's state and constants at the start of the torque-on stance
+    O_S_HOLD,
+    O_C_HOLD,
+    O_FLY,
+    O_TORQUE,
+    O_DZETA,
+    O_TARGET,
+    O_HOLD_LEFT,
+    O_VX0,
+) = range(26)
+N_OUT = 26
 
 # parameter vector
 (
@@ -243,10 +252,9 @@ def _touchdown_time(phi0, rate0, alpha, t_on, y0, vy0, pp):
 
 
 @numba.njit(**_JIT)
-def _cycle(phi0, w0, torque, dzeta, pp, mode, out, j):
-    """One cycle of cell j into out[:, j] (return_map, angle_section_map or up to the hold-off).
-
-    Returns the flags.
+def _prestance(phi0, w0, torque, dzeta, pp, mode, out, j):
+    """Steps 1-3 and the torque hold-off of cell j; the state at the start of the torque-on
+    stance and the cell's constants go into out[:, j]. Returns True if that stance is to run.
     """
     a, r, m = pp[P_A], pp[P_R], pp[P_M]
     i_s, i_r, k, g = pp[P_IS], pp[P_IR], pp[P_K], pp[P_G]
@@ -326,72 +334,66 @@ def _cycle(phi0, w0, torque, dzeta, pp, mode, out, j):
                 max_ratio = max(max_ratio, ratio)
     phi_hold, w_hold = phi, w
 
-    # 4b. torque-on stance up to the event
     target = phi0
-    charge_rate = torque / i_r
-    reached = False
-    tau_end = 0.0
-    phi_e, w_e = phi_hold, w_hold
     if mode == MODE_ANGLE and live and phi_hold <= target:
         # already past phi0 when the torque comes on
         flags |= NO_BRAKE
         live = False
-    if mode != MODE_HOLD and live:
-        h = pp[P_STEP]
-        ph, ww, tau = phi_hold, w_hold, 0.0
-        acc = _acc(s, c, ww, torque, pp)
-        ph0, ww0, t0, s0, c0, acc_start = ph, ww, 0.0, s, c, acc
-        if _event(mode, tau, ph, ww, acc, flywheel_rate, charge_rate, dzeta, target, k)[0] >= 0:
-            reached = True
-        else:
-            forward = False
-            for _ in range(int(pp[P_MAX_STEPS])):
-                ph_new, ww_new = _rk4(ph, ww, s, c, torque, h, pp, acc)
-                s_new, c_new = math.sin(ph_new), math.cos(ph_new)
-                acc_new = _acc(s_new, c_new, ww_new, torque, pp)
-                value = _event(
-                    mode, tau + h, ph_new, ww_new, acc_new, flywheel_rate, charge_rate, dzeta,
-                    target, k,
-                )[0]  # fmt: skip
-                if value >= 0.0:
-                    ph0, ww0, t0, s0, c0, acc_start = ph, ww, tau, s, c, acc
-                    reached = True
-                    break
-                if mode == MODE_ANGLE:
-                    forward = forward or ww_new < 0.0
-                    if forward and ww_new > 0.0:
-                        break
-                normal, ratio = _force(s_new, c_new, ww_new, acc_new, pp)
-                min_normal = min(min_normal, normal)
-                max_ratio = max(max_ratio, ratio)
-                ph, ww, acc, tau, s, c = ph_new, ww_new, acc_new, tau + h, s_new, c_new
-        if reached:
-            # Newton on the length s of the last partial step
-            value, rate = _event(
-                mode, t0, ph0, ww0, acc_start, flywheel_rate, charge_rate, dzeta, target, k
-            )
-            sl = _clip_step(-value / rate, h)
-            for _ in range(8):
-                ph_e, ww_e = _rk4(ph0, ww0, s0, c0, torque, sl, pp, acc_start)
-                d_e = ph_e - ph0
-                s_e, c_e = _shifted(s0, c0, ph_e, d_e)
-                value, rate = _event(
-                    mode, t0 + sl, ph_e, ww_e, _acc(s_e, c_e, ww_e, torque, pp), flywheel_rate,
-                    charge_rate, dzeta, target, k,
-                )  # fmt: skip
-                s_new = _clip_step(sl - value / rate, h)
-                converged = abs(s_new - sl) <= 1e-16
-                sl = s_new
-                if converged:
-                    break
-            phi_e, w_e = _rk4(ph0, ww0, s0, c0, torque, sl, pp, acc_start)
-            s_e, c_e = math.sin(phi_e), math.cos(phi_e)
-            normal, ratio = _force(s_e, c_e, w_e, _acc(s_e, c_e, w_e, torque, pp), pp)
-            min_normal = min(min_normal, normal)
-            max_ratio = max(max_ratio, ratio)
-            tau_end = t0 + sl
+    out[O_FLAGS, j] = flags
+    out[O_FLIGHT, j] = t_f
+    out[O_TD_PHI, j] = phi_td
+    out[O_TD_W_MINUS, j] = w_td_minus
+    out[O_TD_W_PLUS, j] = w_td
+    out[O_IMPACT_N, j] = impact_n
+    out[O_IMPACT_T, j] = impact_t
+    out[O_MIN_NORMAL, j] = min_normal
+    out[O_MAX_RATIO, j] = max_ratio
+    out[O_OMEGA_TD, j] = omega_td
+    out[O_PHI_HOLD, j] = phi_hold
+    out[O_W_HOLD, j] = w_hold
+    out[O_S_HOLD, j] = s
+    out[O_C_HOLD, j] = c
+    out[O_FLY, j] = flywheel_rate
+    out[O_TORQUE, j] = torque
+    out[O_DZETA, j] = dzeta
+    out[O_TARGET, j] = target
+    out[O_HOLD_LEFT, j] = hold_left
+    out[O_VX0, j] = vx0
+    return mode != MODE_HOLD and live
 
-    # finish
+
+@numba.njit(**_JIT)
+def _end(out, j, pp, mode, reached, ph0, ww0, t0, s0, c0, acc_start, min_normal, max_ratio):
+    """Newton on the length of the last partial step (if the event was reached from the step
+    at ph0, ww0, t0) and the cycle's figures into out[:, j]. Returns the flags."""
+    a, r, k = pp[P_A], pp[P_R], pp[P_K]
+    flags = int(out[O_FLAGS, j])
+    torque, fly, dzeta, target = out[O_TORQUE, j], out[O_FLY, j], out[O_DZETA, j], out[O_TARGET, j]
+    charge_rate = torque / pp[P_IR]
+    phi_e, w_e = out[O_PHI_HOLD, j], out[O_W_HOLD, j]
+    tau_end = 0.0
+    if reached:
+        h = pp[P_STEP]
+        value, rate = _event(mode, t0, ph0, ww0, acc_start, fly, charge_rate, dzeta, target, k)
+        sl = _clip_step(-value / rate, h)
+        for _ in range(8):
+            ph_e, ww_e = _rk4(ph0, ww0, s0, c0, torque, sl, pp, acc_start)
+            s_e, c_e = _shifted(s0, c0, ph_e, ph_e - ph0)
+            value, rate = _event(
+                mode, t0 + sl, ph_e, ww_e, _acc(s_e, c_e, ww_e, torque, pp), fly, charge_rate,
+                dzeta, target, k,
+            )  # fmt: skip
+            s_new = _clip_step(sl - value / rate, h)
+            converged = abs(s_new - sl) <= 1e-16
+            sl = s_new
+            if converged:
+                break
+        phi_e, w_e = _rk4(ph0, ww0, s0, c0, torque, sl, pp, acc_start)
+        s_e, c_e = math.sin(phi_e), math.cos(phi_e)
+        normal, ratio = _force(s_e, c_e, w_e, _acc(s_e, c_e, w_e, torque, pp), pp)
+        min_normal = min(min_normal, normal)
+        max_ratio = max(max_ratio, ratio)
+        tau_end = t0 + sl
     if mode != MODE_HOLD:
         if (flags & FATAL) == 0 and not reached:
             flags |= NO_BRAKE
@@ -401,33 +403,206 @@ def _cycle(phi0, w0, torque, dzeta, pp, mode, out, j):
             if max_ratio > pp[P_MU]:
                 flags |= STANCE_SLIPS
     nan = 1.0 if (flags & FATAL) == 0 else math.nan
-    stance_time = hold_left + tau_end
+    t_f, phi_td = out[O_FLIGHT, j], out[O_TD_PHI, j]
+    stance_time = out[O_HOLD_LEFT, j] + tau_end
     stance_dx = a * (math.sin(phi_e) - math.sin(phi_td)) - r * (phi_e - phi_td)
     out[O_PHI, j] = phi_e * nan
     out[O_PHI_DOT, j] = w_e * nan
     out[O_FLAGS, j] = flags
-    out[O_FLIGHT, j] = t_f
     out[O_STANCE, j] = stance_time * nan
     out[O_PERIOD, j] = (t_f + stance_time) * nan
-    out[O_DISTANCE, j] = (vx0 * t_f + stance_dx) * nan
-    out[O_TD_PHI, j] = phi_td
-    out[O_TD_W_MINUS, j] = w_td_minus
-    out[O_TD_W_PLUS, j] = w_td
-    out[O_IMPACT_N, j] = impact_n
-    out[O_IMPACT_T, j] = impact_t
+    out[O_DISTANCE, j] = (out[O_VX0, j] * t_f + stance_dx) * nan
     out[O_MIN_NORMAL, j] = min_normal
     out[O_MAX_RATIO, j] = max_ratio
-    out[O_OMEGA_TD, j] = omega_td
-    impulse = k * (flywheel_rate + torque / i_r * tau_end - w_e)
+    impulse = k * (fly + torque / pp[P_IR] * tau_end - w_e)
     out[O_IMPULSE, j] = impulse if (flags & FATAL) == 0 else math.nan
-    out[O_PHI_HOLD, j] = phi_hold
-    out[O_W_HOLD, j] = w_hold
     return flags
 
 
 @numba.njit(**_JIT)
+def _cycle(phi0, w0, torque, dzeta, pp, mode, out, j):
+    """One cycle of cell j into out[:, j] (return_map, angle_section_map or up to the hold-off),
+    the torque-on stance stepped on its own. Returns the flags."""
+    if not _prestance(phi0, w0, torque, dzeta, pp, mode, out, j):
+        return _end(out, j, pp, mode, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                    out[O_MIN_NORMAL, j], out[O_MAX_RATIO, j])  # fmt: skip
+    k, h = pp[P_K], pp[P_STEP]
+    torque, fly, dzeta, target = out[O_TORQUE, j], out[O_FLY, j], out[O_DZETA, j], out[O_TARGET, j]
+    charge_rate = torque / pp[P_IR]
+    min_normal, max_ratio = out[O_MIN_NORMAL, j], out[O_MAX_RATIO, j]
+    ph, ww, s, c, tau = (
+        out[O_PHI_HOLD, j],
+        out[O_W_HOLD, j],
+        out[O_S_HOLD, j],
+        out[O_C_HOLD, j],
+        0.0,
+    )
+    acc = _acc(s, c, ww, torque, pp)
+    if _event(mode, tau, ph, ww, acc, fly, charge_rate, dzeta, target, k)[0] >= 0:
+        return _end(out, j, pp, mode, True, ph, ww, 0.0, s, c, acc, min_normal, max_ratio)
+    forward = False
+    for _ in range(int(pp[P_MAX_STEPS])):
+        ph_new, ww_new = _rk4(ph, ww, s, c, torque, h, pp, acc)
+        s_new, c_new = math.sin(ph_new), math.cos(ph_new)
+        acc_new = _acc(s_new, c_new, ww_new, torque, pp)
+        value = _event(mode, tau + h, ph_new, ww_new, acc_new, fly, charge_rate, dzeta, target, k)
+        if value[0] >= 0.0:
+            return _end(out, j, pp, mode, True, ph, ww, tau, s, c, acc, min_normal, max_ratio)
+        if mode == MODE_ANGLE:
+            forward = forward or ww_new < 0.0
+            if forward and ww_new > 0.0:
+                break
+        normal, ratio = _force(s_new, c_new, ww_new, acc_new, pp)
+        min_normal = min(min_normal, normal)
+        max_ratio = max(max_ratio, ratio)
+        ph, ww, acc, tau, s, c = ph_new, ww_new, acc_new, tau + h, s_new, c_new
+    return _end(out, j, pp, mode, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, min_normal, max_ratio)
+
+
+LANES = 8  # cells stepped together in map_cells
+
+
+@numba.njit(**_JIT)
+def _next_cell(nxt, phi0, w0, torque, dzeta, pp, mode, out):
+    """Prepare cells from nxt on until one needs a torque-on stance (cells without one are
+    finished here). Returns (that cell or -1, the next index)."""
+    n = phi0.size
+    while nxt < n:
+        j = nxt
+        nxt += 1
+        if _prestance(phi0[j], w0[j], torque[j], dzeta[j], pp, mode, out, j):
+            return j, nxt
+        _end(out, j, pp, mode, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+             out[O_MIN_NORMAL, j], out[O_MAX_RATIO, j])  # fmt: skip
+    return -1, nxt
+
+
+@numba.njit(**_JIT)
 def map_cells(phi0, w0, torque, dzeta, pp, mode, out):
-    """One cycle for every cell (1-D arrays of one length); results in out (N_OUT, n)."""
+    """One cycle for every cell (1-D arrays of one length); results in out (N_OUT, n).
+
+    Same arithmetic as `_cycle`, but the torque-on stances of LANES cells are stepped
+    together, stage by stage: one cell's RK4 step is a chain of dependent operations, so
+    independent cells side by side let the processor overlap them. A lane whose cell ends
+    takes the next cell.
+    """
+    L = LANES
+    k, h = pp[P_K], pp[P_STEP]
+    max_steps = int(pp[P_MAX_STEPS])
+    cell = np.full(L, -1, dtype=np.int64)
+    ph = np.zeros(L)
+    ww = np.zeros(L)
+    sn = np.zeros(L)
+    cs = np.zeros(L)
+    acc = np.zeros(L)
+    tau = np.zeros(L)
+    tq = np.zeros(L)
+    fly = np.zeros(L)
+    rate = np.zeros(L)
+    dz = np.zeros(L)
+    target = np.zeros(L)
+    mn = np.zeros(L)
+    mr = np.zeros(L)
+    k2p = np.zeros(L)
+    k2w = np.zeros(L)
+    k3p = np.zeros(L)
+    k3w = np.zeros(L)
+    k4p = np.zeros(L)
+    k4w = np.zeros(L)
+    forward = np.zeros(L, dtype=np.bool_)
+    steps = np.zeros(L, dtype=np.int64)
+    nxt = 0
+    active = 0
+    for lane in range(L):
+        # fill the lanes; a lane is (re)loaded in the loop below by the same code
+        cell[lane] = -2
+    while True:
+        for lane in range(L):
+            while cell[lane] == -2:
+                j, nxt = _next_cell(nxt, phi0, w0, torque, dzeta, pp, mode, out)
+                cell[lane] = j
+                if j < 0:
+                    break
+                ph[lane], ww[lane] = out[O_PHI_HOLD, j], out[O_W_HOLD, j]
+                sn[lane], cs[lane] = out[O_S_HOLD, j], out[O_C_HOLD, j]
+                tq[lane], fly[lane], dz[lane] = out[O_TORQUE, j], out[O_FLY, j], out[O_DZETA, j]
+                target[lane] = out[O_TARGET, j]
+                rate[lane] = tq[lane] / pp[P_IR]
+                mn[lane], mr[lane] = out[O_MIN_NORMAL, j], out[O_MAX_RATIO, j]
+                tau[lane] = 0.0
+                forward[lane] = False
+                steps[lane] = 0
+                acc[lane] = _acc(sn[lane], cs[lane], ww[lane], tq[lane], pp)
+                v = _event(mode, 0.0, ph[lane], ww[lane], acc[lane], fly[lane], rate[lane],
+                           dz[lane], target[lane], k)  # fmt: skip
+                if v[0] >= 0:
+                    _end(out, j, pp, mode, True, ph[lane], ww[lane], 0.0, sn[lane], cs[lane],
+                         acc[lane], mn[lane], mr[lane])  # fmt: skip
+                    cell[lane] = -2
+        active = 0
+        for lane in range(L):
+            if cell[lane] >= 0:
+                active += 1
+        if active == 0:
+            break
+        # RK4 stages of all lanes (as _rk4; idle lanes compute on stale values)
+        for lane in range(L):
+            k2p[lane] = ww[lane] + 0.5 * h * acc[lane]
+            p2 = ph[lane] + 0.5 * h * ww[lane]
+            s2, c2 = _shifted(sn[lane], cs[lane], p2, p2 - ph[lane])
+            k2w[lane] = _acc(s2, c2, k2p[lane], tq[lane], pp)
+        for lane in range(L):
+            k3p[lane] = ww[lane] + 0.5 * h * k2w[lane]
+            p3 = ph[lane] + 0.5 * h * k2p[lane]
+            s3, c3 = _shifted(sn[lane], cs[lane], p3, p3 - ph[lane])
+            k3w[lane] = _acc(s3, c3, k3p[lane], tq[lane], pp)
+        for lane in range(L):
+            k4p[lane] = ww[lane] + h * k3w[lane]
+            p4 = ph[lane] + h * k3p[lane]
+            s4, c4 = _shifted(sn[lane], cs[lane], p4, p4 - ph[lane])
+            k4w[lane] = _acc(s4, c4, k4p[lane], tq[lane], pp)
+        for lane in range(L):
+            j = cell[lane]
+            if j < 0:
+                continue
+            ph_new = ph[lane] + h / 6.0 * (
+                ww[lane] + 2.0 * k2p[lane] + 2.0 * k3p[lane] + k4p[lane]
+            )
+            ww_new = ww[lane] + h / 6.0 * (
+                acc[lane] + 2.0 * k2w[lane] + 2.0 * k3w[lane] + k4w[lane]
+            )
+            s_new, c_new = math.sin(ph_new), math.cos(ph_new)
+            acc_new = _acc(s_new, c_new, ww_new, tq[lane], pp)
+            v = _event(mode, tau[lane] + h, ph_new, ww_new, acc_new, fly[lane], rate[lane],
+                       dz[lane], target[lane], k)  # fmt: skip
+            if v[0] >= 0.0:
+                _end(out, j, pp, mode, True, ph[lane], ww[lane], tau[lane], sn[lane], cs[lane],
+                     acc[lane], mn[lane], mr[lane])  # fmt: skip
+                cell[lane] = -2
+                continue
+            if mode == MODE_ANGLE:
+                forward[lane] = forward[lane] or ww_new < 0.0
+                if forward[lane] and ww_new > 0.0:
+                    _end(out, j, pp, mode, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, mn[lane],
+                         mr[lane])  # fmt: skip
+                    cell[lane] = -2
+                    continue
+            normal, ratio = _force(s_new, c_new, ww_new, acc_new, pp)
+            mn[lane] = min(mn[lane], normal)
+            mr[lane] = max(mr[lane], ratio)
+            ph[lane], ww[lane], acc[lane] = ph_new, ww_new, acc_new
+            tau[lane] = tau[lane] + h
+            sn[lane], cs[lane] = s_new, c_new
+            steps[lane] += 1
+            if steps[lane] == max_steps:
+                _end(out, j, pp, mode, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, mn[lane], mr[lane])
+                cell[lane] = -2
+
+
+@numba.njit(**_JIT)
+def map_cells_scalar(phi0, w0, torque, dzeta, pp, mode, out):
+    """map_cells one cell after the other with `_cycle` (the path of the fixed-point search);
+    the tests check that both give the same bits."""
     for j in range(phi0.size):
         _cycle(phi0[j], w0[j], torque[j], dzeta[j], pp, mode, out, j)
 
