@@ -1,7 +1,9 @@
 """The paper's theory as tools: return map, fixed points, stability and the cube comparison.
 
-ROS-free and numpy-vectorised: every function takes arrays of states and controls and
-evaluates them together, which is what makes a 150 x 150 fixed-point grid affordable.
+ROS-free: every function takes arrays of states and controls and evaluates them together.
+backend='numba' (default) runs the cycles and the fixed-point search in compiled kernels
+(`compiled`: one cycle per cell on scalars, stance stepped in lanes); backend='numpy' is the
+vectorised reference. Both give the same results to round-off.
 
 - `return_map`: one cycle Gamma of the no-slip model (paper eqs 5, 7-15).
 - `fixed_points`: take-off state from (angle, energy), fixed-point control beta* (eq 16).
