@@ -13,6 +13,13 @@ from dataclasses import dataclass
 import os
 
 NAMESPACE = '/robbit'
+# The nodes on the sample -> brake path: the stack starts them at a higher CPU priority (nice
+# CONTROL_NICE, when the user may) so that on a loaded host the recorder, mocap, the view and
+# other programs wait for them, not the other way round.
+CONTROL_PATH = frozenset(
+    ('sim_node', 'motor_driver', 'brake_trigger', 'epos2_emulator', 'servo_emulator')
+)
+CONTROL_NICE = -10
 SERIAL_ENCODER_TIMEOUT = 0.1  # [s] brake_trigger encoder_timeout over the serial EPOS2 link
 
 # Topics of the stack, relative to the namespace (absolute ones start with '/').

@@ -59,10 +59,35 @@ def default_config() -> pathlib.Path:
     return pathlib.Path(get_package_share_directory('robbit_bringup'), 'config', 'robbit.yaml')
 
 
+_PRIORITY_NOTED = []
+
+
+def _raise_priority(pid: int, name: str) -> None:
+    """nice CONTROL_NICE for a control-path child (its threads inherit it as they start)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, graph.CONTROL_NICE)
+    except OSError as error:
+        if not _PRIORITY_NOTED:
+            _PRIORITY_NOTED.append(name)
+            print(
+                f'stack: control-path nodes run at normal priority ({error.strerror}); allow '
+                f'nice {graph.CONTROL_NICE} (limits.conf "nice" or CAP_SYS_NICE) for fewer '
+                'late samples on a busy host',
+                flush=True,
+            )
+
+
 class Child:
     """One node process; its output goes to a log file, warnings and errors to our stdout."""
 
-    def __init__(self, spec: graph.NodeSpec, cmd: list[str], log_path: pathlib.Path, echo: bool):
+    def __init__(
+        self,
+        spec: graph.NodeSpec,
+        cmd: list[str],
+        log_path: pathlib.Path,
+        echo: bool,
+        priority: bool = False,
+    ):
         self.spec = spec
         self.log_path = log_path
         self.proc = subprocess.Popen(
@@ -73,6 +98,8 @@ class Child:
             env={**os.environ, 'PYTHONUNBUFFERED': '1'},
             start_new_session=True,  # our signals reach it only when we forward them
         )
+        if priority and spec.name in graph.CONTROL_PATH:
+            _raise_priority(self.proc.pid, spec.name)
         self.problems = 0  # warning/error/fatal lines seen in the output
         self.health = NodeHealth()  # counts and trips its log reports
         self._thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
@@ -405,6 +432,9 @@ def run(args) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
 
+    # realtime: the sample -> brake path first when the host is busy. Not in lockstep: there
+    # the graph runs flat out and a recorder of lower priority would fall behind.
+    priority = args.pacing == 'realtime'
     monitor = Monitor()
     if args.hardware == 'emulated':
         _probe_serial_links(monitor)
@@ -418,7 +448,9 @@ def run(args) -> int:
         # Everything but the sim first: when the clock starts, every subscriber is matched.
         for spec in nodes[:-1]:
             children.append(
-                Child(spec, commands[spec.name], log_dir / f'{spec.name}.log', args.verbose)
+                Child(
+                    spec, commands[spec.name], log_dir / f'{spec.name}.log', args.verbose, priority
+                )
             )
         _wait_for_graph(monitor, nodes[:-1], children, stop_requested)
         if args.hardware == 'emulated':
@@ -432,7 +464,9 @@ def run(args) -> int:
             '-p',
             f'wait_for_clock_subscribers:={clock_subscribers}',
         ]
-        children.append(Child(sim, sim_command, log_dir / f'{sim.name}.log', args.verbose))
+        children.append(
+            Child(sim, sim_command, log_dir / f'{sim.name}.log', args.verbose, priority)
+        )
         _wait_for_graph(monitor, nodes, children, stop_requested)
         _start_sim(monitor, children, stop_requested)
         print(

@@ -53,7 +53,9 @@ class MotorTransport(Protocol):
         """Command zero current (best effort, confirmed when possible) and release the link."""
 
 
-COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+# Reliable; the writer keeps 100 samples until every reader acked them, so a reader that takes
+# in batches (the recorder) gets every command even at 1 kHz (lockstep).
+COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class RateMeter:

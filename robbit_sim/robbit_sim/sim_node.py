@@ -251,17 +251,22 @@ class SimNode(CountedPublishers, RobbitNode):
 
     # -- the loop ---------------------------------------------------------------------------
 
-    def _apply_due_servo_commands(self) -> None:
+    def _lockstep_servo_due(self) -> int:
+        """Lockstep: servo commands apply with the motor command of the same sample (stamps up
+        to the one just waited for); with no delay, one period after their sample (as ever)."""
+        if self._values['lockstep_command_delay'] == 0:
+            return self.hw.time_ns - 1
+        return self._lockstep_applied_ns
+
+    def _apply_due_servo_commands(self, latest_ns: int | None = None) -> None:
         if not self._servo_queue:
             return
-        now = self.hw.time_ns
-        if self._values['pacing'] == 'lockstep':
-            # as the motor commands: from lockstep_command_delay periods after their sample
-            now -= (max(self._values['lockstep_command_delay'], 1) - 1) * self.hw.period_ns
-        due = [c for c in self._servo_queue if c[0] < now or c[0] == 0]
+        # due: stamped before this boundary, or up to `latest_ns` (lockstep)
+        limit = self.hw.time_ns - 1 if latest_ns is None else latest_ns
+        due = [c for c in self._servo_queue if c[0] <= limit or c[0] == 0]
         if not due:
             return
-        self._servo_queue = [c for c in self._servo_queue if not (c[0] < now or c[0] == 0)]
+        self._servo_queue = [c for c in self._servo_queue if not (c[0] <= limit or c[0] == 0)]
         for _, pulse in sorted(due, key=lambda c: c[0]):  # stable: arrival order for ties
             problem = self.hw.command_pulse(pulse)
             if problem:
@@ -492,11 +497,13 @@ class SimNode(CountedPublishers, RobbitNode):
                 and not self._wait_for_controller(executor)
             ):
                 continue
-            self._apply_due_servo_commands()
+            if pacing != 'lockstep':
+                self._apply_due_servo_commands()
             self.publish_period()
             if pacing == 'lockstep':
                 self._poll(executor)
                 self._wait_lockstep(executor)
+                self._apply_due_servo_commands(self._lockstep_servo_due())
             elif pacing == 'realtime':
                 self._wait_realtime(executor)
             else:
