@@ -21,7 +21,7 @@ import numpy as np
 
 from robbit_analysis.sweep import parse_range
 from robbit_analysis.theory.fixed_points import FixedPointGrid, fixed_point_grid
-from robbit_analysis.theory.return_map import MapParams
+from robbit_analysis.theory.return_map import TORQUE_REFERENCES, MapParams
 
 
 def write_csv(grid, path):
@@ -159,6 +159,19 @@ def build_parser():
         "(the paper's idealisation)",
     )
     parser.add_argument(
+        '--torque-reference',
+        choices=TORQUE_REFERENCES,
+        default='flywheel',
+        help="side of the gear the torques T* are given on: 'flywheel' (default) or 'motor' "
+        '(the flywheel gets gear_ratio x T)',
+    )
+    parser.add_argument(
+        '--mass-model',
+        choices=('total', 'body'),
+        default='total',
+        help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
+    )
+    parser.add_argument(
         '--no-classify',
         action='store_true',
         help='skip iterating unstable points to find their orbits',
@@ -208,7 +221,13 @@ def main(argv=None):
     import os
 
     processes = args.processes or os.cpu_count() or 1
-    params = MapParams.default(torque_gating=args.torque_gating)
+    from robbit_sim.physics import RobotParams
+
+    params = MapParams.from_robot(
+        RobotParams(mass_model=args.mass_model),
+        torque_gating=args.torque_gating,
+        torque_reference=args.torque_reference,
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()

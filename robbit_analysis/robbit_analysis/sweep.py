@@ -34,6 +34,9 @@ import numpy as np
 from robbit_analysis.metrics import GAIT_STRIDES, classify_gait
 from robbit_analysis.theory.cube import cube_lever, cube_speed
 
+# side of the gear the sweep's torques are given on (as robbit_control.motor)
+TORQUE_REFERENCES = ('flywheel', 'motor')
+
 SWEEP_COLUMNS = (
     'torque',
     'impulse_limit',
@@ -69,6 +72,15 @@ def parse_range(text, name):
     return values
 
 
+def torque_scale(torque_reference, gear_ratio):
+    """Flywheel torque per unit of commanded torque: gear_ratio for 'motor', 1 for 'flywheel'."""
+    if torque_reference not in TORQUE_REFERENCES:
+        raise ValueError(
+            f'torque_reference must be one of {TORQUE_REFERENCES}, got {torque_reference!r}'
+        )
+    return float(gear_ratio) if torque_reference == 'motor' else 1.0
+
+
 def simulate_chunk(
     torque,
     impulse_limit,
@@ -79,14 +91,17 @@ def simulate_chunk(
     release_delay=0.05,
     return_events=False,
     backend='numba',
+    torque_reference='flywheel',
 ):
     """Run one batch of controls from rest; returns a list of row dicts (SWEEP_COLUMNS).
 
-    torque [N*m], impulse_limit [N*m*s]: equal-length 1-D arrays; duration, window [s];
-    robot: RobotParams field dict. With return_events, also the brake (time, x, dzeta)
-    lists per robot. backend 'numba' (default) runs the whole chunk, physics and the MSI cycle,
-    in one compiled call (robbit_sim.physics.compiled.msi_chunk); 'numpy' is the reference:
-    the numpy Simulator stepped with robbit_control.msi.MsiCycle. Both give the same rows.
+    torque [N*m] on the side of torque_reference ('flywheel', or 'motor': the flywheel gets
+    gear_ratio * T, as robbit_control.motor converts it), impulse_limit [N*m*s]: equal-length
+    1-D arrays; duration, window [s]; robot: RobotParams field dict. With return_events,
+    also the brake (time, x, dzeta) lists per robot. backend 'numba' (default) runs the whole
+    chunk, physics and the MSI cycle, in one compiled call
+    (robbit_sim.physics.compiled.msi_chunk); 'numpy' is the reference: the numpy Simulator
+    stepped with robbit_control.msi.MsiCycle. Both give the same rows.
     """
     from robbit_sim.physics import RobotParams
 
@@ -95,7 +110,8 @@ def simulate_chunk(
     limit = np.ascontiguousarray(impulse_limit, dtype=float)
     steps = round(duration / params.dt)
     window_start = steps - round(min(window, duration) / params.dt)
-    settings = (params, torque, limit, hold_time, release_delay, steps, window_start)
+    flywheel_torque = torque * torque_scale(torque_reference, params.gear_ratio)
+    settings = (params, flywheel_torque, limit, hold_time, release_delay, steps, window_start)
     if backend == 'numba':
         events, x_start, x_end, airborne = _chunk_compiled(*settings)
     elif backend == 'numpy':
@@ -181,7 +197,9 @@ def _chunk_compiled(params, torque, limit, hold_time, release_delay, steps, wind
     if limit.shape != (n,):
         limit = np.ascontiguousarray(np.broadcast_to(limit, (n,)))
     # a trigger needs the hold time to pass before the next: at most duration/hold + 1
-    cap = steps if hold_time <= 0.0 else min(steps, int(steps * params.dt / hold_time) + 2)
+    # (a subnormal hold time makes the quotient infinite: then steps is the bound)
+    bound = steps * params.dt / hold_time if hold_time > 0.0 else math.inf
+    cap = steps if not bound < steps else min(steps, int(bound) + 2)
     while True:
         sim = Simulator(params, n, backend='numba')
         buf = np.zeros((n, max(cap, 1), 3))
@@ -284,6 +302,7 @@ def run_sweep(
     hold_time=0.1,
     release_delay=0.05,
     backend='numba',
+    torque_reference='flywheel',
 ):
     """Simulate every control (paired 1-D arrays) and write DIR/sweep.csv; returns
     (rows, computed chunk indices). extra: dict of per-control columns carried along
@@ -302,7 +321,9 @@ def run_sweep(
         robot=dict(robot or {}),
         hold_time=float(hold_time),
         release_delay=float(release_delay),
+        torque_reference=str(torque_reference),
     )
+    torque_scale(torque_reference, 1.0)  # reject a bad name before any chunk runs
     config = dict(
         settings, torque=torque.tolist(), impulse_limit=limit.tolist(), chunk_size=int(chunk_size)
     )
@@ -504,7 +525,19 @@ def build_parser():
         help='robots per Simulator batch and per result chunk (default 64)',
     )
     parser.add_argument('--brake-model', choices=('ideal', 'servo'), default='ideal')
-    parser.add_argument('--mass-model', choices=('total', 'body'), default='total')
+    parser.add_argument(
+        '--mass-model',
+        choices=('total', 'body'),
+        default='total',
+        help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
+    )
+    parser.add_argument(
+        '--torque-reference',
+        choices=TORQUE_REFERENCES,
+        default='flywheel',
+        help="side of the gear --torque is given on: 'flywheel' (default) or 'motor' "
+        '(the flywheel gets gear_ratio x T)',
+    )
     parser.add_argument(
         '--backend',
         choices=('numba', 'numpy'),
@@ -569,6 +602,7 @@ def main(argv=None):
         progress=not args.no_progress,
         extra=extra,
         backend=args.backend,
+        torque_reference=args.torque_reference,
     )
     wall = time.perf_counter() - start
     print(

@@ -98,8 +98,9 @@ N_OUT = 26
     P_JB,  # 2 m R a
     P_MGA,  # m g a
     P_MAR,  # m a R
-) = range(17)
-N_PARAMS = 17
+    P_TSCALE,  # flywheel torque per unit of the map's torque (torque_reference)
+) = range(18)
+N_PARAMS = 18
 
 
 def map_vector(p) -> np.ndarray:
@@ -124,6 +125,7 @@ def map_vector(p) -> np.ndarray:
             2.0 * m * r * a,
             m * p.gravity * a,
             m * a * r,
+            p.torque_scale,
         ]
     )
 
@@ -270,6 +272,8 @@ def _prestance(phi0, w0, torque, dzeta, pp, mode, out, j):
     ):
         flags |= INVALID_INPUT
         phi0, w0, torque, dzeta = -0.5, -1.0, 0.1, 0.05
+    # from here on the flywheel's torque (the input is on torque_reference's side)
+    torque = torque * pp[P_TSCALE]
 
     # 1. take-off (eqs 9, 11)
     s0, c0 = math.sin(phi0), math.cos(phi0)
@@ -621,14 +625,14 @@ def _energy(phi, w, pp):
 def _energy_torque(phi0, w0, dz, pp, scratch):
     """fixed_points.energy_torque for one cell (4 iterations at most)."""
     e0 = _energy(phi0, w0, pp)
-    torque = 0.2
+    scale = pp[P_TSCALE]
+    torque = 0.2 / scale
     result = math.nan
     for _ in range(4):
         _cycle(phi0, w0, torque, dz, pp, MODE_HOLD, scratch, 0)
         ph, wh = scratch[O_PHI_HOLD, 0], scratch[O_W_HOLD, 0]
         new = (e0 - _energy(ph, wh, pp)) / (ph - phi0)
-        if not (math.isfinite(new) and new > 0.0):
-            new = math.nan
+        new = new / scale if math.isfinite(new) and new > 0.0 else math.nan
         result = new
         if pp[P_GATING_HOLD] == 0.0:
             break
@@ -637,7 +641,7 @@ def _energy_torque(phi0, w0, dz, pp, scratch):
             and math.isfinite(new)
             and abs(new - torque) > 1e-13 * abs(new)
         )
-        torque = new if math.isfinite(new) else 0.2
+        torque = new if math.isfinite(new) else 0.2 / scale
         if not again:
             break
     return result

@@ -73,7 +73,8 @@ def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4, backend='
 
     Eq 15 conserves H = 1/2 J_C phi_dot^2 + m g a (1 - cos phi) + T phi while the torque is
     on, so from the state at the end of the torque hold-off (phi_h, phi_dot_h) the body comes
-    back to phi0 with phi_dot0 exactly when T = (E0 - E_h) / (phi_h - phi0). The hold-off
+    back to phi0 with phi_dot0 exactly when T = (E0 - E_h) / (phi_h - phi0) at the flywheel
+    (returned on params.torque_reference's side). The hold-off
     state depends on T only if the flight outlasts the hold-off; a short fixed-point iteration
     covers that. Returns the torque (NaN where no positive torque closes the balance).
     """
@@ -88,7 +89,10 @@ def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4, backend='
         _kernels().energy_torque_cells(phi0, phi_dot0, impulse_limit, kernel_params(p), out)
         return out
     e0 = takeoff_energy(phi0, phi_dot0, p)
-    torque = np.full(phi0.shape, 0.2)
+    # the balance gives the flywheel torque; the map takes (and this returns) the torque on
+    # torque_reference's side. The first trial is 0.2 N*m at the flywheel in either reading.
+    scale = p.torque_scale
+    torque = np.full(phi0.shape, 0.2 / scale)
     result = np.full(phi0.shape, np.nan)
     todo = np.arange(phi0.size)
     for _ in range(iterations):
@@ -98,7 +102,7 @@ def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4, backend='
         e_h = takeoff_energy(c.phi_hold, c.w_hold, p)
         with np.errstate(divide='ignore', invalid='ignore'):
             new = (e0[todo] - e_h) / (c.phi_hold - phi0[todo])
-        new = np.where(np.isfinite(new) & (new > 0.0), new, np.nan)
+        new = np.where(np.isfinite(new) & (new > 0.0), new / scale, np.nan)
         result[todo] = new
         if p.torque_gating != 'hold':
             break
@@ -108,7 +112,7 @@ def energy_torque(phi0, phi_dot0, impulse_limit, params, iterations=4, backend='
             & np.isfinite(new)
             & (np.abs(new - torque[todo]) > 1e-13 * np.abs(new))
         )
-        torque[todo] = np.where(np.isfinite(new), new, 0.2)
+        torque[todo] = np.where(np.isfinite(new), new, 0.2 / scale)
         todo = todo[again]
         if todo.size == 0:
             break

@@ -17,11 +17,14 @@ the flywheel's relative speed at the impulse limit. One cycle for a control beta
    the friction ratio below mu.
 
 Modelling decisions shared with robbit_sim (DESIGN.md section 2): translational mass is
-RobotParams.mass (mass_model), flywheel axis at the centre of mass, torque T at the flywheel,
-torque held at zero for `hold_time` after the brake and *not* gated by contact (so a long
-flight already charges the flywheel; `torque_gating='contact'` gives the paper's idealised
-"torque from touchdown" instead). Angles follow DESIGN.md: phi = 0 with the centre of mass
-below the disc centre, forward rolling has phi_dot < 0, take-off angles of forward gaits < 0.
+RobotParams.mass (mass_model), flywheel axis at the centre of mass, torque T on the side of
+`torque_reference` ('flywheel': T acts on the flywheel; 'motor': T is the motor torque and the
+flywheel gets gear_ratio * T, as the motor driver converts it; every torque in and out of the
+map and the fixed-point search is on that side), torque held at zero for `hold_time` after
+the brake and *not* gated by contact (so a long flight already charges the flywheel;
+`torque_gating='contact'` gives the paper's idealised "torque from touchdown" instead).
+Angles follow DESIGN.md: phi = 0 with the centre of mass below the disc centre, forward
+rolling has phi_dot < 0, take-off angles of forward gaits < 0.
 
 Everything is vectorised over numpy arrays (states and controls broadcast together). Two
 backends give the same results to round-off: 'numba' (default) runs each cell's cycle in
@@ -60,6 +63,9 @@ FLAG_NAMES = {
 # of a cycle that the bilateral no-slip model can still compute).
 FATAL = NO_TAKEOFF | BRAKE_IN_FLIGHT | IMPACT_PULLS | NO_BRAKE | INVALID_INPUT
 
+# Side of the gear the map's torques are given on (as robbit_control.motor.TORQUE_REFERENCES).
+TORQUE_REFERENCES = ('flywheel', 'motor')
+
 
 def flag_reason(flags):
     """Name of the first failure in cycle order ('ok' for 0) for one integer flag mask."""
@@ -81,7 +87,8 @@ class MapParams:
     the map itself is no-slip); hold_time: torque off after the brake [s]; torque_gating
     'hold' (sim and stack) or 'contact' (torque from touchdown, paper's idealisation);
     step: RK4 step in stance [s]; max_stance_time [s]; flight_samples: gap samples used to
-    bracket the first touchdown root.
+    bracket the first touchdown root; torque_reference 'flywheel' or 'motor' (the side the
+    map's torques are given on) with gear_ratio (motor turns per flywheel turn).
     """
 
     radius: float = 0.2
@@ -96,6 +103,8 @@ class MapParams:
     step: float = 1e-3
     max_stance_time: float = 5.0
     flight_samples: int = 64
+    torque_reference: str = 'flywheel'
+    gear_ratio: float = 2.4
 
     def __post_init__(self):
         if not self.radius > self.eccentricity > 0.0:
@@ -106,6 +115,18 @@ class MapParams:
             raise ValueError("torque_gating must be 'hold' or 'contact'")
         if self.hold_time < 0.0 or self.step <= 0.0:
             raise ValueError('hold_time must be >= 0 and step > 0')
+        if self.torque_reference not in TORQUE_REFERENCES:
+            raise ValueError(
+                f'torque_reference must be one of {TORQUE_REFERENCES}, '
+                f'got {self.torque_reference!r}'
+            )
+        if not self.gear_ratio > 0.0:
+            raise ValueError(f'gear_ratio must be > 0, got {self.gear_ratio}')
+
+    @property
+    def torque_scale(self):
+        """Flywheel torque per unit of the map's torque: gear_ratio for 'motor', else 1."""
+        return self.gear_ratio if self.torque_reference == 'motor' else 1.0
 
     @property
     def impulse_gain(self):
@@ -118,12 +139,10 @@ class MapParams:
     def from_robot(cls, robot, **overrides):
         """Map parameters from a robbit_sim RobotParams, so both honour the same decisions.
 
-        Uses robot.mass (which follows mass_model). A motor-side torque reference is not
-        modelled here: the map takes the torque at the flywheel.
+        Uses robot.mass (which follows mass_model) and robot.gear_ratio; the torque side is
+        not a physics parameter (the stack's nodes carry it), so pass torque_reference as an
+        override ('flywheel' by default).
         """
-        reference = getattr(robot, 'torque_reference', 'flywheel')
-        if reference != 'flywheel':
-            raise ValueError(f'return map takes flywheel-side torque, got {reference!r}')
         values = dict(
             radius=float(robot.radius),
             eccentricity=float(robot.eccentricity),
@@ -132,6 +151,7 @@ class MapParams:
             flywheel_inertia=float(robot.flywheel_inertia),
             gravity=float(robot.gravity),
             friction=float(robot.friction),
+            gear_ratio=float(robot.gear_ratio),
         )
         values.update(overrides)
         return cls(**values)
@@ -336,6 +356,8 @@ def _takeoff_flight_impact(phi0, w0, torque, dzeta, p):
     w0 = np.where(bad, -1.0, w0)
     torque = np.where(bad, 0.1, torque)
     dzeta = np.where(bad, 0.05, dzeta)
+    # from here on the torque is the flywheel's (the map's input is on torque_reference's side)
+    torque = torque * p.torque_scale
     c.phi0, c.w0, c.torque, c.dzeta = phi0, w0, torque, dzeta
 
     # 1. Take-off (eqs 9, 11): the body turns back by dzeta / I_S; the flywheel, locked to it,
