@@ -141,6 +141,9 @@ def sim_graph(
                     ('servo_link', 'serial'),
                     ('servo_port', ports['servo']),
                     ('encoder_timeout', SERIAL_ENCODER_TIMEOUT),
+                    # a setpoint per sample: samples come only every ~10 ms over the link, and
+                    # a 20 ms heartbeat on top of a stalled transaction tripped the watchdog
+                    ('setpoint_heartbeat', 0.0),
                 ),
             ),
         ]
