@@ -25,13 +25,12 @@ from __future__ import annotations
 import math
 import signal
 import threading
-import time
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.qos import (
     QoSDurabilityPolicy,
     QoSHistoryPolicy,
@@ -43,7 +42,7 @@ from rclpy.signals import SignalHandlerOptions
 from robbit_analysis.metrics import CubeParams, OnlineGaitMetrics, planar_from_pose
 from robbit_control import params as robbit_params
 from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
-from robbit_control.polled import PolledGroup, never_dispatched, take_all
+from robbit_control.polled import PolledGroup, never_dispatched, spin_polled, take_all
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import BrakeEvent, GaitMetrics, RobotState
 
@@ -258,17 +257,7 @@ def main(args=None) -> None:
             node.check_overrides()
         except (*STARTUP_ERRORS, ValueError) as error:
             startup_failed('gait_metrics', error)
-        # A Python executor: it honours the PolledGroup (the C++ EventsExecutor does not).
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        next_service = 0.0
-        while rclpy.ok() and not _STOP.is_set():
-            time.sleep(node.poll_period)
-            node.poll()
-            now = time.monotonic()
-            if now >= next_service:
-                next_service = now + SERVICE_PERIOD
-                executor.spin_once(timeout_sec=0.0)
+        spin_polled(node, node.poll_period, node.poll, _STOP.is_set, SERVICE_PERIOD)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

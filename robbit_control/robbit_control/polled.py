@@ -90,3 +90,26 @@ class MessageWait:
                 wait_set.add_subscription(subscription.handle)
             wait_set.wait(max(0, int(timeout * 1e9)))
             return bool(wait_set.get_ready_entities('subscription'))
+
+
+def spin_polled(node, poll_period: float, poll, stop, service_period: float = 0.05) -> None:
+    """The loop of a node whose streams are polled: every ``poll_period`` s of wall time
+    ``poll()`` takes what has queued; every ``service_period`` s one executor pass serves
+    timers, services and parameters. Until ``stop()`` is true or the context shuts down.
+
+    A Python executor: it honours the PolledGroup (the C++ EventsExecutor does not).
+    """
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    next_service = 0.0
+    while node.context.ok() and not stop():
+        time.sleep(poll_period)
+        poll()
+        now = time.monotonic()
+        if now >= next_service:
+            next_service = now + service_period
+            executor.spin_once(timeout_sec=0.0)

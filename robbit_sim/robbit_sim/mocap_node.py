@@ -32,7 +32,6 @@ from dataclasses import dataclass
 import math
 import signal
 import threading
-import time
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
@@ -49,7 +48,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from robbit_control import params as robbit_params
 from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
-from robbit_control.polled import PolledGroup, never_dispatched, take_all
+from robbit_control.polled import PolledGroup, never_dispatched, spin_polled, take_all
 from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import RobotState
 
@@ -341,18 +340,8 @@ def main(args=None) -> None:
             startup_failed('mocap_node', error, 2)
         polled = getattr(node, 'poll_period', 0.0) > 0.0
         if polled:
-            # sim/state is taken in batches every poll_period (PolledGroup: a Python
-            # executor, which honours it); services and parameters every _SERVICE_POLL s
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-            next_service = 0.0
-            while rclpy.ok() and not _STOP.is_set():
-                time.sleep(node.poll_period)
-                node.poll()
-                now = time.monotonic()
-                if now >= next_service:
-                    next_service = now + _SERVICE_POLL
-                    executor.spin_once(timeout_sec=0.0)
+            # sim/state taken in batches every poll_period; services every _SERVICE_POLL s
+            spin_polled(node, node.poll_period, node.poll, _STOP.is_set, _SERVICE_POLL)
         else:
             # One callback per state (or the csv replay timer): the C++ events executor; a
             # Python wait set rebuilt for each of 1000 callbacks a second falls behind.
