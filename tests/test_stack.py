@@ -22,7 +22,7 @@ def run_stack(tmp_path, *args, name='run', timeout=300):
         *args,
     ]  # fmt: skip
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-    pids = [int(p) for p in re.findall(r'started \w+ \(pid (\d+)\)', out.stdout)]
+    pids = [int(p) for p in re.findall(r'started \w+ \(pid (\d+)[,)]', out.stdout)]
     return out, (json.loads(summary.read_text()) if summary.exists() else None), pids
 
 
@@ -49,6 +49,13 @@ def test_full_stack_hops_forward_for_10_s(tmp_path):
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert 'exited early' not in out.stdout
     assert_no_child_left(pids)
+    # realtime: the control path, and only it, runs with raised priority (SCHED_FIFO, or nice
+    # where the user may not have real-time priority)
+    raised = dict(
+        re.findall(r'started (\w+) \(pid \d+, (SCHED_FIFO \d+|nice -?\d+)\)', out.stdout)
+    )
+    if raised or 'control-path nodes run at normal priority' not in out.stdout:
+        assert set(raised) == {'sim_node', 'motor_driver', 'brake_trigger'}, out.stdout[:2000]
     assert summary['sim_time'] >= 10.0
     assert summary['hops'] >= 5, summary
     assert summary['distance'] > 0.2, summary

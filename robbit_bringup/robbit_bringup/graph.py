@@ -13,13 +13,15 @@ from dataclasses import dataclass
 import os
 
 NAMESPACE = '/robbit'
-# The nodes on the sample -> brake path: the stack starts them at a higher CPU priority (nice
-# CONTROL_NICE, when the user may) so that on a loaded host the recorder, mocap, the view and
-# other programs wait for them, not the other way round.
+# The nodes on the sample -> brake path: in realtime pacing the stack starts them with real-time
+# scheduling (SCHED_FIFO CONTROL_RT_PRIORITY, else nice CONTROL_NICE, when the user may) so that
+# on a loaded host the recorder, mocap, the view and other programs wait for them, not the other
+# way round.
 CONTROL_PATH = frozenset(
     ('sim_node', 'motor_driver', 'brake_trigger', 'epos2_emulator', 'servo_emulator')
 )
-CONTROL_NICE = -10
+CONTROL_RT_PRIORITY = 10  # SCHED_FIFO, realtime pacing (low among RT: below kernel threads)
+CONTROL_NICE = -10  # the fallback without the right to SCHED_FIFO
 SERIAL_ENCODER_TIMEOUT = 0.1  # [s] brake_trigger encoder_timeout over the serial EPOS2 link
 
 # Topics of the stack, relative to the namespace (absolute ones start with '/').

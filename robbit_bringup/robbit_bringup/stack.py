@@ -62,19 +62,36 @@ def default_config() -> pathlib.Path:
 _PRIORITY_NOTED = []
 
 
-def _raise_priority(pid: int, name: str) -> None:
-    """nice CONTROL_NICE for a control-path child (its threads inherit it as they start)."""
+def _raise_priority(pid: int, name: str) -> str:
+    """Real-time scheduling for a control-path child; returns what it got ('' = nothing).
+
+    SCHED_FIFO at graph.CONTROL_RT_PRIORITY first: a woken control-path thread then runs at
+    once instead of waiting for the time slice of a busy process (CFS, even at nice -10, let
+    the sample -> servo command latency reach 6-8 ms p99 beside two CPU hogs; FIFO 0.7-1.1
+    ms). The kernel's RT throttling (sched_rt_runtime_us) still leaves the rest of the host
+    5 % of each second should a node spin. Without the right (CAP_SYS_NICE / rtprio limit)
+    nice CONTROL_NICE, else normal priority, with one line saying so. The child's threads
+    inherit it as they start (the call comes before its Python has started any).
+    """
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(graph.CONTROL_RT_PRIORITY))
+        return f'SCHED_FIFO {graph.CONTROL_RT_PRIORITY}'
+    except OSError as error:
+        fifo_error = error.strerror
     try:
         os.setpriority(os.PRIO_PROCESS, pid, graph.CONTROL_NICE)
+        got = what = f'nice {graph.CONTROL_NICE}'
     except OSError as error:
-        if not _PRIORITY_NOTED:
-            _PRIORITY_NOTED.append(name)
-            print(
-                f'stack: control-path nodes run at normal priority ({error.strerror}); allow '
-                f'nice {graph.CONTROL_NICE} (limits.conf "nice" or CAP_SYS_NICE) for fewer '
-                'late samples on a busy host',
-                flush=True,
-            )
+        got, what = '', f'normal priority ({error.strerror})'
+    if not _PRIORITY_NOTED:
+        _PRIORITY_NOTED.append(name)
+        print(
+            f'stack: control-path nodes run at {what}, not SCHED_FIFO {graph.CONTROL_RT_PRIORITY} '
+            f'({fifo_error}); allow real-time priority (limits.conf "rtprio", or CAP_SYS_NICE) '
+            'for prompt brake commands on a busy host',
+            flush=True,
+        )
+    return got
 
 
 class Child:
@@ -98,13 +115,18 @@ class Child:
             env={**os.environ, 'PYTHONUNBUFFERED': '1'},
             start_new_session=True,  # our signals reach it only when we forward them
         )
+        scheduling = ''
         if priority and spec.name in graph.CONTROL_PATH:
-            _raise_priority(self.proc.pid, spec.name)
+            scheduling = _raise_priority(self.proc.pid, spec.name)
         self.problems = 0  # warning/error/fatal lines seen in the output
         self.health = NodeHealth()  # counts and trips its log reports
         self._thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
         self._thread.start()
-        print(f'stack: started {spec.name} (pid {self.proc.pid})', flush=True)
+        print(
+            f'stack: started {spec.name} (pid {self.proc.pid}{", " if scheduling else ""}'
+            f'{scheduling})',
+            flush=True,
+        )
 
     def _pump(self, echo: bool):
         with open(self.log_path, 'wb') as log:
