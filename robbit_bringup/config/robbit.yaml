@@ -37,7 +37,7 @@
     pacing: 'realtime'                    # (realtime | max | lockstep)
     realtime_factor: 1.0                  # [1] [0.01, 100]
     lockstep_timeout: 1.0                 # [s] [0.001, 600]
-    lockstep_command_delay: 2             # [periods] [0, 100]
+    lockstep_command_delay: 4             # [periods] [0, 100]
     lockstep_resend_period: 0.05          # [s] [0.001, 10]
     autostart: true
     wait_for_clock_subscribers: 0         # [0, 1000] hold t = 0 until /clock has this many

@@ -7,7 +7,7 @@
     pacing: 'realtime'                    # (realtime | max | lockstep)
     realtime_factor: 1.0                  # [1] [0.01, 100]
     lockstep_timeout: 1.0                 # [s] [0.001, 600]
-    lockstep_command_delay: 2             # [periods] [0, 100]
+    lockstep_command_delay: 4             # [periods] [0, 100]
     lockstep_resend_period: 0.05          # [s] [0.001, 10]
     autostart: true                       # read-only
     wait_for_clock_subscribers: 0         # [0, 1000] read-only

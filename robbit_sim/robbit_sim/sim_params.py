@@ -316,7 +316,7 @@ NODE_SPECS = (
     ),
     ParamSpec(
         'lockstep_command_delay',
-        2,
+        4,
         'periods',
         'lockstep: the hw/motor/command answering the feedback of period k takes effect at the '
         'boundary k + this (servo commands: at least one period); up to this many samples are '
