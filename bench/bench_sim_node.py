@@ -35,32 +35,39 @@ import sys, time
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
+from robbit_control.polled import PolledGroup, never_dispatched, take_all
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, RobotState
 rclpy.init()
 node = rclpy.create_node('bench_subscriber', namespace='/robbit')
-counts = {'clock': 0, 'feedback': 0, 'state': 0}
-first = last = None
-def on_clock(msg):
-    global first, last
-    t = msg.clock.sec + msg.clock.nanosec * 1e-9
-    now = time.monotonic()
-    if first is None:
-        first = (t, now)
-    last = (t, now)
-    counts['clock'] += 1
-def count(key):
-    def cb(msg):
-        counts[key] += 1
-    return cb
-reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-node.create_subscription(Clock, '/clock', on_clock, QoSProfile(depth=100))
-node.create_subscription(HwMotorFeedback, 'hw/motor/feedback', count('feedback'),
-                         qos_profile_sensor_data)
-node.create_subscription(RobotState, 'sim/state', count('state'), reliable)
+group = PolledGroup()
+# the graph's readers: /clock best effort (as rclpy's TimeSource), the sample stream best
+# effort (SAMPLE_READER_QOS), sim/state reliable (the recorder); taken in batches every 2 ms
+# like the recorder, so this process keeps up and every publisher really sends
+best_effort = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+subs = {
+    'clock': node.create_subscription(Clock, '/clock', never_dispatched, best_effort,
+                                      callback_group=group),
+    'feedback': node.create_subscription(HwMotorFeedback, 'hw/motor/feedback',
+                                         never_dispatched, best_effort, callback_group=group),
+    'state': node.create_subscription(RobotState, 'sim/state', never_dispatched, reliable,
+                                      callback_group=group),
+}
+counts = dict.fromkeys(subs, 0)
 pub = node.create_publisher(HwMotorCommand, 'hw/motor/command', QoSProfile(depth=1))
 sim_time = float(sys.argv[1])
+first = last = None
 while last is None or last[0] - first[0] < sim_time:
-    rclpy.spin_once(node, timeout_sec=0.1)
+    time.sleep(0.002)
+    now = time.monotonic()
+    for key, sub in subs.items():
+        for msg in take_all(sub):
+            counts[key] += 1
+            if key == 'clock':
+                t = msg.clock.sec + msg.clock.nanosec * 1e-9
+                if first is None:
+                    first = (t, now)
+                last = (t, now)
     if pub.get_subscription_count():
         pub.publish(HwMotorCommand(current_ma=1500))
 wall = last[1] - first[1]
@@ -86,7 +93,11 @@ def claim_domain() -> None:
     raise RuntimeError('no free ROS_DOMAIN_ID')
 
 
-def run_process(sim_time: float) -> dict:
+DEMO_RATES = (100.0, 250.0)  # /clock, sim/state [Hz] in robbit.yaml
+
+
+def run_process(sim_time: float, rates: tuple[float, float]) -> dict:
+    """sim_node in its own process with /clock and sim/state at `rates` [Hz]."""
     from ament_index_python.packages import get_package_prefix
 
     exe = pathlib.Path(get_package_prefix('robbit_sim'), 'lib', 'robbit_sim', 'sim_node')
@@ -103,6 +114,10 @@ def run_process(sim_time: float) -> dict:
             'pacing:=max',
             '-p',
             'rtf_log_period:=0.0',
+            '-p',
+            f'clock_publish_rate:={rates[0]}',
+            '-p',
+            f'state_publish_rate:={rates[1]}',
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -248,23 +263,28 @@ def main() -> None:
     args = parser.parse_args()
     claim_domain()
 
-    result = run_process(args.sim_time)
-    rtf = result['span'] / result['wall']
     print(
-        'sim_node benchmark (pacing max, /clock + hw/motor/feedback + sim/state at 1 kHz, '
-        'one subscriber process, motor at 1.5 A)'
+        'sim_node benchmark (pacing max, hw/motor/feedback at 1 kHz, one subscriber process '
+        'taking every stream in batches, motor at 1.5 A)'
     )
-    print(
-        f'1. separate process: {result["span"]:.2f} s sim in {result["wall"]:.2f} s wall -> '
-        f'real-time factor {rtf:.2f} (target >= 10: '
-        + ('met' if rtf >= 10 else f'missed by a factor {10 / rtf:.2f}')
-        + ')'
-    )
-    print(
-        f'   received {result["clock"]} /clock, {result["feedback"]} feedback, '
-        f'{result["state"]} sim/state (expected ~{round(result["span"] * 1000)} each)'
-    )
-    print(f'   node log: {result["node_log"]}')
+    # the demo config's rates (robbit_bringup/config/robbit.yaml), then every stream at 1 kHz
+    for label, rates in (('demo rates', DEMO_RATES), ('all at 1 kHz', (1000.0, 1000.0))):
+        result = run_process(args.sim_time, rates)
+        rtf = result['span'] / result['wall']
+        print(
+            f'1. separate process, {label} (/clock {rates[0]:g} Hz, sim/state {rates[1]:g} Hz): '
+            f'{result["span"]:.2f} s sim in {result["wall"]:.2f} s wall -> real-time factor '
+            f'{rtf:.2f} (target >= 10: '
+            + ('met' if rtf >= 10 else f'missed by a factor {10 / rtf:.2f}')
+            + ')'
+        )
+        span = result['span']
+        print(
+            f'   received {result["clock"]} /clock (~{round(span * rates[0])} sent), '
+            f'{result["feedback"]} feedback (~{round(span * 1000)}), {result["state"]} '
+            f'sim/state (~{round(span * rates[1])})'
+        )
+        print(f'   node log: {result["node_log"]}')
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
