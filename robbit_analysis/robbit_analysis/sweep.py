@@ -27,6 +27,7 @@ import math
 import os
 from pathlib import Path
 import sys
+import threading
 import time
 
 import numpy as np
@@ -398,13 +399,28 @@ def run_sweep(
     return rows, sorted(computed)
 
 
-def plot_sweep(rows, path, robot=None, title=None):
-    """Fig 7 analogue: speed over impulse per distance, |lambda|max as brightness when the
-    rows carry eig_max_abs, and the cube lines of eq 21 (epsilon = 0 and 0.87)."""
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend (imported on first use: ~0.5 s)."""
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
+    return plt
+
+
+def prefetch_pyplot() -> threading.Thread:
+    """Import pyplot in a thread while the sweep computes: the compiled chunks release the GIL,
+    so the import's ~0.5 s overlaps them instead of adding to the CLI's wall time."""
+    thread = threading.Thread(target=_pyplot, name='prefetch-pyplot', daemon=True)
+    thread.start()
+    return thread
+
+
+def plot_sweep(rows, path, robot=None, title=None):
+    """Fig 7 analogue: speed over impulse per distance, |lambda|max as brightness when the
+    rows carry eig_max_abs, and the cube lines of eq 21 (epsilon = 0 and 0.87)."""
+    plt = _pyplot()
 
     from robbit_sim.physics import RobotParams
 
@@ -413,6 +429,7 @@ def plot_sweep(rows, path, robot=None, title=None):
     ipd = np.array([float(r['impulse_per_distance']) for r in rows])
     ok = np.isfinite(speed) & np.isfinite(ipd) & (speed > 0) & (ipd > 0)
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+    colorbar = None
     if rows and 'eig_max_abs' in rows[0]:
         eig = np.array([float(r['eig_max_abs']) for r in rows])
         sc = ax.scatter(
@@ -426,7 +443,7 @@ def plot_sweep(rows, path, robot=None, title=None):
             vmin=0.7,
             vmax=1.5,
         )
-        fig.colorbar(sc, ax=ax, label='|λ|max of the fixed point (dark = stable)')
+        colorbar = fig.colorbar(sc, ax=ax, label='|λ|max of the fixed point (dark = stable)')
     else:
         gait = np.array([r['gait'] for r in rows])
         for name, colour in (
@@ -463,7 +480,8 @@ def plot_sweep(rows, path, robot=None, title=None):
     ax.set_title(title or 'Sweep from rest (robbit_sim + MsiCycle)')
     ax.legend(fontsize=8, loc='upper right')
     ax.grid(True, which='both', alpha=0.3)
-    fig.tight_layout()
+    # fixed margins for these labels: tight_layout measured every tick label (0.2 s of ~0.25)
+    fig.subplots_adjust(left=0.11, right=0.97 if colorbar is None else 1.0, bottom=0.12, top=0.93)
     fig.savefig(path)
     plt.close(fig)
 
@@ -588,6 +606,7 @@ def main(argv=None):
     robot = {'brake_model': args.brake_model, 'mass_model': args.mass_model}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    prefetch = None if args.no_plot else prefetch_pyplot()
     start = time.perf_counter()
     rows, computed = run_sweep(
         torque,
@@ -610,7 +629,8 @@ def main(argv=None):
         f'{math.ceil(len(rows) / args.chunk_size) - len(computed)} reused, {wall:.1f} s '
         f'-> {out / "sweep.csv"}'
     )
-    if not args.no_plot:
+    if prefetch is not None:
+        prefetch.join()
         plot_sweep(rows, out / 'sweep.png', robot=robot)
         print(f'plot -> {out / "sweep.png"}')
     return 0
