@@ -377,9 +377,11 @@ class ViewNode:
             enable_rosout=False,
             start_parameter_services=False,
         )
+        # 40, not 30: a frame that would be late is skipped, so a 30 Hz cadence delivered
+        # 28.9-30.2 frames/s on a busy host; the issue asks >= 30
         self.rate = n.declare_parameter(
             'rate',
-            30.0,
+            40.0,
             ParameterDescriptor(
                 description='frames per second of wall time [Hz]',
                 floating_point_range=[FloatingPointRange(from_value=1.0, to_value=120.0)],
