@@ -15,6 +15,8 @@ WORKDIR /ws
 
 # Dependencies first, from the manifests only, so this layer stays cached while code changes.
 COPY robbit_msgs/package.xml src/robbit_msgs/package.xml
+COPY robbit_protocols/package.xml src/robbit_protocols/package.xml
+COPY robbit_common/package.xml src/robbit_common/package.xml
 COPY robbit_sim/package.xml src/robbit_sim/package.xml
 COPY robbit_control/package.xml src/robbit_control/package.xml
 COPY robbit_bringup/package.xml src/robbit_bringup/package.xml
@@ -28,6 +30,8 @@ RUN apt-get update \
  && rm -rf /var/lib/apt/lists/*
 
 COPY robbit_msgs src/robbit_msgs
+COPY robbit_protocols src/robbit_protocols
+COPY robbit_common src/robbit_common
 COPY robbit_sim src/robbit_sim
 COPY robbit_control src/robbit_control
 COPY robbit_bringup src/robbit_bringup

@@ -30,11 +30,15 @@ if ! colcon build --symlink-install --event-handlers console_direct- summary+ \
 fi
 grep -E '^Summary' "$ws/build.log" || true
 
-# robbit-* console scripts on PATH without putting every node name there: one directory of
-# links that ros2_ws/activate.sh prepends to PATH.
+# robbit-* commands on PATH without putting every node name there: one directory of links,
+# robbit-<executable> (underscores as hyphens) -> lib/<package>/<executable>, that
+# ros2_ws/activate.sh prepends to PATH.  setup.py installs each executable once, into
+# lib/<package>/ only, so `ros2 pkg executables` lists each node once.
 bin="$ws/install/robbit_bin"
 rm -rf "$bin" && mkdir -p "$bin"
-for exe in "$ws"/install/robbit_*/lib/robbit_*/robbit-*; do
-  [ -e "$exe" ] && ln -s "$exe" "$bin/$(basename "$exe")"
+for exe in "$ws"/install/robbit_*/lib/robbit_*/*; do
+  [ -f "$exe" ] && [ -x "$exe" ] || continue
+  name="$(basename "$exe")"
+  ln -s "$exe" "$bin/robbit-${name//_/-}"
 done
 touch "$ws/install/.robbit-built"

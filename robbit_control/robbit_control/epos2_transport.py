@@ -18,7 +18,6 @@ The transport declares its own parameters on the node (only when it is selected)
 from __future__ import annotations
 
 from collections.abc import Callable
-import sys
 import threading
 import time
 
@@ -26,22 +25,11 @@ from rclpy.node import Node
 
 from robbit_control.epos2 import FRAMING_V1, FRAMING_V2, Epos2Client, Epos2Device, Epos2Error
 from robbit_control.params import declare
-from robbit_control.transports import MotorFeedback
+from robbit_control.seams import MotorFeedback
+from robbit_control.serial_port import prefer_io_threads
 
 FRAMINGS = (FRAMING_V1, FRAMING_V2)
-GIL_SWITCH_INTERVAL = 0.0005  # [s]
 REPORT_PERIOD = 5.0  # [s] wall clock
-
-
-def prefer_io_threads() -> None:
-    """Shorten the GIL switch interval (CPython default 5 ms) for the link threads.
-
-    The node's executor thread runs Python callbacks at 1-2 kHz (/clock, setpoints); a link
-    thread woken by a byte waits up to one switch interval for the GIL, at every turnaround
-    (20 per EPOS2 cycle over RS232 V1). 0.5 ms keeps that wait below the wire time.
-    """
-    if sys.getswitchinterval() > GIL_SWITCH_INTERVAL:
-        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
 
 
 def declare_parameters(node: Node) -> dict:

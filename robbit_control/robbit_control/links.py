@@ -4,37 +4,26 @@ brake_trigger commands the brake through :class:`ServoLink` only. ``topic``
 (:class:`TopicServoLink`) publishes the servo pulse width on ``hw/servo/command`` to the sim
 node (the emulated Arduino + servo); ``serial``
 (:class:`robbit_control.serial_servo_link.SerialServoLink`) talks to the Arduino over its line
-protocol (``robbit_control.servo_link``).
+protocol (``robbit_protocols.servo_line``, host side ``robbit_control.servo_client``).
 
 Pulse widths are device units [µs] (Parallax standard servo: 1000-2000 µs nominal, 750-2250 µs
-absolute endpoints; research hardware_protocols.md §3.1).
+absolute endpoints; docs/hardware.md).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Protocol
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from robbit_control.seams import ServoLink
 from robbit_msgs.msg import HwServoCommand
-
-PULSE_MIN_US = 750
-PULSE_MAX_US = 2250
-
-
-class ServoLink(Protocol):
-    """What brake_trigger needs from the brake actuator."""
-
-    def set_pulse_widths(self, engage_us: int, release_us: int) -> None:
-        """Pulse widths [µs] of the engaged and the released plate."""
-
-    def command(self, engage: bool, stamp=None) -> None:
-        """Engage (True) or release the brake; ``stamp`` (builtin_interfaces/Time) tags it."""
-
-    def close(self) -> None:
-        """Release the link (leaves the servo where it is)."""
+from robbit_protocols.servo_line import (  # noqa: F401  (the limits re-exported)
+    PULSE_MAX_US,
+    PULSE_MIN_US,
+    checked_pulse_widths,
+)
 
 
 class TopicServoLink:
@@ -51,13 +40,7 @@ class TopicServoLink:
         )
 
     def set_pulse_widths(self, engage_us: int, release_us: int) -> None:
-        for name, value in (('engage', engage_us), ('release', release_us)):
-            if not PULSE_MIN_US <= value <= PULSE_MAX_US:
-                raise ValueError(
-                    f'{name} pulse {value} us outside {PULSE_MIN_US}-{PULSE_MAX_US} us'
-                )
-        self.engage_us = int(engage_us)
-        self.release_us = int(release_us)
+        self.engage_us, self.release_us = checked_pulse_widths(engage_us, release_us)
 
     def command(self, engage: bool, stamp=None) -> None:
         msg = self._msg

@@ -1,6 +1,6 @@
 """brake_trigger ``servo_link: serial``: the brake servo through the Arduino line protocol.
 
-:class:`SerialServoLink` wraps :class:`robbit_control.servo_link.ServoLink` (docs/hardware.md,
+:class:`SerialServoLink` wraps :class:`robbit_control.servo_client.ServoClient` (docs/hardware.md,
 "Servo line protocol") in a worker thread so that :meth:`command`, called from the encoder
 callback, never blocks: it puts the pulse width in a one-slot mailbox (the latest command
 wins; an older one not yet sent is dropped, it would be superseded at once) and returns.
@@ -18,10 +18,10 @@ import threading
 
 from rclpy.node import Node
 
-from robbit_control.epos2_transport import prefer_io_threads
-from robbit_control.links import PULSE_MAX_US, PULSE_MIN_US
 from robbit_control.params import declare
-from robbit_control.servo_link import ServoLink, ServoLinkError, ServoNackError
+from robbit_control.serial_port import prefer_io_threads
+from robbit_control.servo_client import ServoClient, ServoLinkError, ServoNackError
+from robbit_protocols.servo_line import checked_pulse_widths
 
 
 def declare_parameters(node: Node) -> dict:
@@ -83,14 +83,14 @@ def declare_parameters(node: Node) -> dict:
 
 
 class SerialServoLink:
-    """ServoLink (links.py protocol) over the Arduino serial line protocol, non-blocking."""
+    """ServoLink (seams.py protocol) over the Arduino serial line protocol, non-blocking."""
 
     def __init__(
         self,
         node: Node,
         engage_us: int,
         release_us: int,
-        link: ServoLink | None = None,
+        link: ServoClient | None = None,
         **options,
     ) -> None:
         self._log = node.get_logger()
@@ -99,7 +99,7 @@ class SerialServoLink:
         self.port = values['port']
         self.reopen_period = float(values['reopen_period'])
         self.set_pulse_widths(engage_us, release_us)
-        self.link = link or ServoLink(
+        self.link = link or ServoClient(
             values['port'],
             baud=int(values['baud']),
             reply_timeout=float(values['reply_timeout']),
@@ -123,13 +123,7 @@ class SerialServoLink:
 
     # ------------------------------------------------------------------ ServoLink protocol
     def set_pulse_widths(self, engage_us: int, release_us: int) -> None:
-        for name, value in (('engage', engage_us), ('release', release_us)):
-            if not PULSE_MIN_US <= value <= PULSE_MAX_US:
-                raise ValueError(
-                    f'{name} pulse {value} us outside {PULSE_MIN_US}-{PULSE_MAX_US} us'
-                )
-        self.engage_us = int(engage_us)
-        self.release_us = int(release_us)
+        self.engage_us, self.release_us = checked_pulse_widths(engage_us, release_us)
 
     def command(self, engage: bool, stamp=None) -> None:
         """Queue the engage/release width; returns at once (the latest command wins)."""

@@ -15,43 +15,14 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 import time
-from typing import NamedTuple, Protocol
 
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from robbit_control.polled import SAMPLE_READER_QOS
+from robbit_control.seams import MotorFeedback, MotorTransport
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback
-
-
-class MotorFeedback(NamedTuple):
-    """One sample from the motor controller, device units, motor side."""
-
-    position_counts: int  # [counts]
-    velocity_rpm: int  # [rpm]
-    current_ma: int  # [mA]
-    statusword: int  # CiA 402
-    stamp: object = None  # builtin_interfaces/Time of the sample when the transport knows it
-
-
-class MotorTransport(Protocol):
-    """What motor_driver needs from a motor controller link."""
-
-    def send(self, current_ma: int, stamp=None) -> None:
-        """Command a motor current [mA]; ``stamp`` (builtin_interfaces/Time) tags the command."""
-
-    @property
-    def cycle_rate(self) -> float:
-        """Achieved feedback (cycle) rate [Hz], 0 when not measured yet."""
-
-    @property
-    def fault(self) -> str:
-        """'' when the link is healthy, else a short description."""
-
-    def close(self) -> None:
-        """Command zero current (best effort, confirmed when possible) and release the link."""
-
 
 # Reliable; the writer keeps 100 samples until every reader acked them, so a reader that takes
 # in batches (the recorder) gets every command even at 1 kHz (lockstep).

@@ -6,8 +6,8 @@ handshake, abort codes, the CiA 402 state machine and the fault injection.
 
 import pytest
 
-from robbit_control.epos2 import framing, vectors
-from robbit_control.epos2 import objects as od
+from robbit_protocols.epos2 import framing, vectors
+from robbit_protocols.epos2 import objects as od
 from robbit_sim.emulators.epos2_emulator import IDLE, Epos2Core, Epos2Drive
 
 ACK, NACK = b'O', b'F'

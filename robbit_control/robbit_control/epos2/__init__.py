@@ -1,9 +1,11 @@
-"""maxon EPOS2 serial protocol for Robbit (research hardware_protocols.md §1), ROS-free.
+"""maxon EPOS2 host side for Robbit (docs/hardware.md), ROS-free.
 
-``crc`` / ``framing`` / ``objects`` are pure and shared with the emulator in
-``robbit_sim.emulators``; ``client`` is the pyserial host side, ``device`` the current-mode
-drive on top of it.
+The wire protocol (CRC, framing, object dictionary, test vectors) is ``robbit_protocols.epos2``,
+shared with the emulator in ``robbit_sim.emulators``; ``client`` is the pyserial host side,
+``device`` the current-mode drive on top of it.
 """
+
+from robbit_protocols.epos2.framing import FRAMING_V1, FRAMING_V2
 
 from .client import (
     Epos2Client,
@@ -16,7 +18,6 @@ from .client import (
     Epos2TimeoutError,
 )
 from .device import Epos2Device, Epos2Feedback, Epos2StateError
-from .framing import FRAMING_V1, FRAMING_V2
 
 __all__ = [
     'FRAMING_V1',

@@ -15,18 +15,15 @@ from __future__ import annotations
 from collections import deque
 import contextlib
 from dataclasses import dataclass, field
-import termios
 import threading
 import time
 
 import serial
 
-from . import framing
-from .framing import ANSWER_OPCODE, FRAMING_V1, FRAMING_V2, NEG_ACK, OK_ACK
-from .objects import ObjectDef, abort_text, decode, encode
-
-# a dead pty raises termios.error, which is not an OSError
-PORT_ERRORS = (serial.SerialException, OSError, termios.error)
+from robbit_control.serial_port import PORT_ERRORS
+from robbit_protocols.epos2 import framing
+from robbit_protocols.epos2.framing import ANSWER_OPCODE, FRAMING_V1, FRAMING_V2, NEG_ACK, OK_ACK
+from robbit_protocols.epos2.objects import ObjectDef, abort_text, decode, encode
 
 _O = bytes((OK_ACK,))
 _F = bytes((NEG_ACK,))

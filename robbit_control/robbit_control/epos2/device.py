@@ -15,7 +15,8 @@ from collections import deque
 import time
 from typing import NamedTuple
 
-from . import objects as od
+from robbit_protocols.epos2 import objects as od
+
 from .client import Epos2Client, Epos2Error, Epos2LinkError
 
 

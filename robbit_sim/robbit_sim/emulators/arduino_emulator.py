@@ -1,6 +1,6 @@
-"""Arduino + brake servo emulator: the line protocol of ``robbit_control.servo_link`` on a pty.
+"""Arduino + brake servo emulator: the line protocol of ``robbit_protocols.servo_line`` on a pty.
 
-What the emulator models (research hardware_protocols.md §3.2-§3.3):
+What the emulator models (docs/hardware.md, "Servo line protocol" and "Emulators"):
 
 * the sketch: a 32-byte line buffer, the same grammar and replies as
   ``firmware/robbit_servo/robbit_servo.ino``, ``millis()`` since boot, a reply after
@@ -10,8 +10,9 @@ What the emulator models (research hardware_protocols.md §3.2-§3.3):
   models a board that does not reset;
 * the servo frame: a new pulse width takes effect at the next 20 ms frame; at that moment
   ``on_pulse(pulse_us)`` is called - the ROS node publishes it on hw/servo/command and the
-  sim models the travel.  :class:`ServoModel` (rate-limited angle) is for ROS-free use; do
-  not stack it on the sim's own servo model.
+  sim models the travel.  :class:`ServoHorn` (rate-limited angle; not
+  ``robbit_sim.devices.ServoModel``, the sim's own servo) is for ROS-free use; do not stack it
+  on the sim's servo model.
 
 Faults on demand: ``delay``, ``drop_reply``, ``garble`` (a damaged reply line),
 ``corrupt_rx`` (a damaged command line), ``reset`` (a brown-out reboot), and on the
@@ -23,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from robbit_control.servo_link import (
+from robbit_protocols.servo_line import (
     MAX_LINE,
     GrammarError,
     format_err,
@@ -36,10 +37,10 @@ from .pty_server import PtyDevice, PtyServer
 from .scheduler import Scheduler
 
 
-class ServoModel:
+class ServoHorn:
     """Servo horn angle as a rate-limited response to the pulse width (no load, no overshoot).
 
-    1000-2000 us map to 0-180 deg (Parallax, research §3.1); ``speed_deg_s`` 315.79 is
+    1000-2000 us map to 0-180 deg (Parallax, docs/hardware.md); ``speed_deg_s`` 315.79 is
     60 deg per 0.19 s, an unverified figure [U].
     """
 
@@ -96,7 +97,7 @@ class ArduinoServoCore:
         loop_latency: float = 0.0002,
         frame_period: float = 0.020,
         baud: int | None = None,
-        servo: ServoModel | None = None,
+        servo: ServoHorn | None = None,
     ) -> None:
         self.on_pulse = on_pulse
         self.version = version
@@ -107,7 +108,7 @@ class ArduinoServoCore:
         self.reset_on_open = reset_on_open
         self.loop_latency = loop_latency
         self.frame_period = frame_period
-        self.servo = servo or ServoModel(us_min=pulse_min, us_max=pulse_max)
+        self.servo = servo or ServoHorn(us_min=pulse_min, us_max=pulse_max)
         self.out = Scheduler(baud)
         self.stats = ArduinoStats()
         self.pulse_us = release_us  # what the sketch commands

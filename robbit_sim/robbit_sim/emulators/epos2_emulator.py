@@ -23,9 +23,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 import time
 
-from robbit_control.epos2 import framing
-from robbit_control.epos2 import objects as od
-from robbit_control.epos2.framing import ANSWER_OPCODE, NEG_ACK, OK_ACK
+from robbit_protocols.epos2 import framing
+from robbit_protocols.epos2 import objects as od
+from robbit_protocols.epos2.framing import ANSWER_OPCODE, NEG_ACK, OK_ACK
 
 from .pty_server import PtyDevice, PtyServer
 from .scheduler import Scheduler

@@ -1,13 +1,13 @@
 """EPOS2 protocol layers against the research's test frames (hardware_protocols.md §1.4, §1.6).
 
-Pure tests, no port: the same vectors (robbit_control.epos2.vectors) check the emulator in
+Pure tests, no port: the same vectors (robbit_protocols.epos2.vectors) check the emulator in
 robbit_sim/test/test_emulator_epos2_core.py.
 """
 
 import pytest
 
-from robbit_control.epos2 import crc, framing, vectors
-from robbit_control.epos2 import objects as od
+from robbit_protocols.epos2 import crc, framing, vectors
+from robbit_protocols.epos2 import objects as od
 
 
 @pytest.mark.parametrize('vector', vectors.REQUESTS, ids=lambda v: v.purpose)

@@ -8,7 +8,7 @@
 - motor_driver as its own process with ``transport: epos2``: setpoint -> current on the
   emulator; disconnect -> fault in motor/state, then recovery with 0 mA first.
 
-(In robbit_sim because robbit_sim depends on robbit_control, not the reverse.)
+(In tests/: the driver package and the emulator package do not import each other.)
 """
 
 import threading

@@ -3,7 +3,7 @@
 pyserial opens the pty slave exactly as it would open /dev/ttyUSB0.  Timeouts are short
 (the emulator answers in well under a millisecond); every injected fault must be detected,
 retried, or end in zero current with a clear message, and the link must recover after a
-disconnect.  (Lives in robbit_sim because robbit_sim depends on robbit_control.)
+disconnect.  (In tests/: the driver package and the emulator package do not import each other.)
 """
 
 import threading
@@ -20,7 +20,7 @@ from robbit_control.epos2 import (
     Epos2StateError,
     Epos2TimeoutError,
 )
-from robbit_control.epos2 import objects as od
+from robbit_protocols.epos2 import objects as od
 from robbit_sim.emulators.epos2_emulator import Epos2Emulator
 
 TIMEOUT = 0.05

@@ -1,12 +1,12 @@
-"""The brake servo line grammar (robbit_control.servo_link), pure: both directions.
+"""The brake servo line grammar (robbit_protocols.servo_line), pure: both directions.
 
 The link over a real pty against the Arduino emulator is tested in
-robbit_sim/test/test_emulator_arduino.py (robbit_sim depends on robbit_control, not back).
+tests/test_emulator_arduino.py (the driver against the emulator: above both packages).
 """
 
 import pytest
 
-from robbit_control import servo_link as sl
+from robbit_protocols import servo_line as sl
 
 
 @pytest.mark.parametrize(

@@ -1,24 +1,12 @@
-"""Host side of the brake servo link: a line protocol to the Arduino that drives the servo.
+"""Host side of the brake servo link: the Arduino's line protocol over pyserial.
 
-The project's own protocol (research hardware_protocols.md §3.3), ASCII lines ending in
-``\\n`` at 115200 8N1; every command carries a sequence number and gets exactly one reply::
-
-    host -> Arduino                      Arduino -> host
-    B <seq> <0|1>   brake release/engage  OK <seq> <state> <pulse_us> <t_ms>
-    W <seq> <us>    raw pulse width [us]  ERR <seq> <code>     (seq '-' if unreadable)
-    P <seq>         ping                  READY robbit-brake <version> <pulse_min> <pulse_max>
-    Q <seq>         query                                      (at boot, once)
-
-``seq`` 0..255, ``state`` E (engaged), R (released) or U (a W pulse that is neither),
-``t_ms`` the Arduino's millis(); W clamps to [pulse_min, pulse_max] and answers the clamped
-width.  Error codes: BADCMD, BADARG, BADSEQ, OVERFLOW (line longer than 31 characters).
-
-Opening the port toggles DTR, which resets an Uno, so :meth:`ServoLink.open` waits for the
+The grammar is ``robbit_protocols.servo_line`` (docs/hardware.md, "Servo line protocol").
+Opening the port toggles DTR, which resets an Uno, so :meth:`ServoClient.open` waits for the
 READY banner (not a fixed sleep); a board that does not reset is found with a ping.  A reply
 that does not match the outstanding ``seq`` is dropped (a late answer to an earlier try);
 a timeout, an ``ERR -`` (the line was damaged) or a READY (the board rebooted and lost the
 command) retries with a new ``seq``.  ``ERR <seq> ...`` is the Arduino refusing a command it
-read correctly: raised, not retried.  The grammar helpers here are also the emulator's.
+read correctly: raised, not retried.
 """
 
 from __future__ import annotations
@@ -29,110 +17,8 @@ import time
 
 import serial
 
-from .epos2.client import PORT_ERRORS
-
-MAX_LINE = 31  # characters before '\n'; the sketch's buffer is 32 bytes
-SEQ_MODULO = 256
-VERBS = ('B', 'W', 'P', 'Q')
-STATES = ('E', 'R', 'U')
-ERROR_CODES = ('BADCMD', 'BADARG', 'BADSEQ', 'OVERFLOW')
-BANNER = 'robbit-brake'
-
-
-# ---------------------------------------------------------------------------- grammar
-
-
-@dataclass(frozen=True)
-class Ready:
-    version: str
-    pulse_min: int
-    pulse_max: int
-
-
-@dataclass(frozen=True)
-class Ok:
-    seq: int
-    state: str
-    pulse_us: int
-    t_ms: int
-
-
-@dataclass(frozen=True)
-class Err:
-    seq: int | None  # None: the Arduino could not read the seq ('-')
-    code: str
-
-
-@dataclass(frozen=True)
-class Command:
-    verb: str
-    seq: int
-    args: tuple[int, ...]
-
-
-class GrammarError(ValueError):
-    def __init__(self, code: str, seq: int | None = None) -> None:
-        super().__init__(code)
-        self.code = code
-        self.seq = seq
-
-
-def format_command(verb: str, seq: int, *args: int) -> bytes:
-    return (' '.join([verb, str(seq), *(str(int(a)) for a in args)]) + '\n').encode('ascii')
-
-
-def _number(text: str) -> int | None:
-    return int(text) if text.isdigit() and len(text) <= 5 else None
-
-
-def parse_command(line: str) -> Command:
-    """Device side: a command line (without '\\n'); raises GrammarError(code, seq)."""
-    tokens = line.split()
-    if len(tokens) < 2:
-        raise GrammarError('BADSEQ')
-    seq = _number(tokens[1])
-    if seq is None or seq >= SEQ_MODULO:
-        raise GrammarError('BADSEQ')
-    verb, args = tokens[0], tokens[2:]
-    if verb not in VERBS:
-        raise GrammarError('BADCMD', seq)
-    values = tuple(_number(a) for a in args)
-    wanted = {'B': 1, 'W': 1, 'P': 0, 'Q': 0}[verb]
-    if len(values) != wanted or None in values:
-        raise GrammarError('BADARG', seq)
-    if verb == 'B' and values[0] not in (0, 1):
-        raise GrammarError('BADARG', seq)
-    return Command(verb, seq, values)  # type: ignore[arg-type]
-
-
-def format_ready(version: str, pulse_min: int, pulse_max: int) -> bytes:
-    return f'READY {BANNER} {version} {pulse_min} {pulse_max}\n'.encode('ascii')
-
-
-def format_ok(seq: int, state: str, pulse_us: int, t_ms: int) -> bytes:
-    return f'OK {seq} {state} {pulse_us} {t_ms}\n'.encode('ascii')
-
-
-def format_err(seq: int | None, code: str) -> bytes:
-    return f'ERR {"-" if seq is None else seq} {code}\n'.encode('ascii')
-
-
-def parse_reply(line: str) -> Ready | Ok | Err | None:
-    """Host side: a reply line (without '\\n'); None if it is not in the grammar."""
-    tokens = line.split()
-    try:
-        if tokens[0] == 'OK' and len(tokens) == 5 and tokens[2] in STATES:
-            return Ok(int(tokens[1]), tokens[2], int(tokens[3]), int(tokens[4]))
-        if tokens[0] == 'ERR' and len(tokens) == 3:
-            return Err(None if tokens[1] == '-' else int(tokens[1]), tokens[2])
-        if tokens[0] == 'READY' and len(tokens) == 5 and tokens[1] == BANNER:
-            return Ready(tokens[2], int(tokens[3]), int(tokens[4]))
-    except (IndexError, ValueError):
-        return None
-    return None
-
-
-# ---------------------------------------------------------------------------- host link
+from robbit_control.serial_port import PORT_ERRORS
+from robbit_protocols.servo_line import SEQ_MODULO, Err, Ok, Ready, format_command, parse_reply
 
 
 class ServoLinkError(Exception):
@@ -175,7 +61,7 @@ class ServoLinkStats:
     resets: int = 0
 
 
-class ServoLink:
+class ServoClient:
     """The Arduino brake servo over a serial port (device path or pyserial URL).
 
     ``reply_timeout`` per command try [s]; ``retries`` extra tries; ``ready_timeout`` for the
@@ -255,7 +141,7 @@ class ServoLink:
     def is_open(self) -> bool:
         return self._serial is not None
 
-    def __enter__(self) -> ServoLink:
+    def __enter__(self) -> ServoClient:
         self.open()
         return self
 

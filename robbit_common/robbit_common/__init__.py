@@ -1,0 +1,1 @@
+"""Robbit shared node plumbing and the graph contract (docs/design.md, "Packages")."""
