@@ -17,6 +17,7 @@ WORKDIR /ws
 COPY robbit_msgs/package.xml src/robbit_msgs/package.xml
 COPY robbit_protocols/package.xml src/robbit_protocols/package.xml
 COPY robbit_common/package.xml src/robbit_common/package.xml
+COPY robbit_bag/package.xml src/robbit_bag/package.xml
 COPY robbit_sim/package.xml src/robbit_sim/package.xml
 COPY robbit_control/package.xml src/robbit_control/package.xml
 COPY robbit_bringup/package.xml src/robbit_bringup/package.xml
@@ -32,6 +33,7 @@ RUN apt-get update \
 COPY robbit_msgs src/robbit_msgs
 COPY robbit_protocols src/robbit_protocols
 COPY robbit_common src/robbit_common
+COPY robbit_bag src/robbit_bag
 COPY robbit_sim src/robbit_sim
 COPY robbit_control src/robbit_control
 COPY robbit_bringup src/robbit_bringup

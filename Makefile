@@ -10,7 +10,7 @@ VENV := .venv
 WS := ros2_ws
 VENV_STAMP := $(VENV)/.robbit-lock-sha
 BUILD_STAMP := $(WS)/install/.robbit-built
-PACKAGES := robbit_msgs robbit_protocols robbit_common robbit_sim robbit_control robbit_bringup robbit_analysis
+PACKAGES := robbit_msgs robbit_protocols robbit_common robbit_bag robbit_sim robbit_control robbit_bringup robbit_analysis
 PACKAGE_SOURCES := $(shell find $(PACKAGES) -type f -not -path '*/__pycache__/*' \
                      -not -name '*.pyc' -not -path '*/.pytest_cache/*' -not -path '*/test/*')
 ACTIVATE := source $(WS)/activate.sh

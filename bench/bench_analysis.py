@@ -7,7 +7,6 @@ motor/torque_setpoint), so chunks hold what a stack bag holds. Then times: readi
 (analyze_bag), the plots, and the whole CLI (analyze BAG --out DIR) in this process.
 """
 
-import importlib.util
 import pathlib
 import tempfile
 import time
@@ -18,13 +17,9 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def build(path):
     from rclpy.serialization import serialize_message
 
+    from robbit_analysis import synthetic as factory
     from robbit_msgs.msg import EncoderState, HwMotorCommand, HwMotorFeedback, MotorCommand
 
-    spec = importlib.util.spec_from_file_location(
-        'test_bag_factory', ROOT / 'robbit_analysis' / 'test' / 'test_bag_factory.py'
-    )
-    factory = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(factory)
     writer = factory.write_run_bag(
         path,
         brake_times=factory.periodic_brakes(strides=(0.25,)),

@@ -23,11 +23,9 @@ Usage: python bench/bench_control_loop.py [--duration 20] [--json FILE]
 from __future__ import annotations
 
 import argparse
-import fcntl
 import json
 import os
 import pathlib
-import random
 import sys
 import tempfile
 import time
@@ -41,16 +39,9 @@ IMPULSE_LIMIT = 0.058  # brake_trigger default
 
 
 def claim_domain() -> object:
-    for domain in random.sample(range(101, 200), 99):
-        handle = open(f'/tmp/robbit-ros-domain-{domain}.lock', 'w')  # noqa: SIM115 - held
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        os.environ['ROS_DOMAIN_ID'] = str(domain)
-        return handle
-    raise RuntimeError('no free ROS_DOMAIN_ID')
+    from robbit_common.testing import claim_domain_id
+
+    return claim_domain_id(101, 199)
 
 
 def key(stamp) -> int:
@@ -173,7 +164,7 @@ def main() -> int:
     args = parser.parse_args()
     lock = claim_domain()  # noqa: F841 - held for the run
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    from robbit_testing import RosProcess
+    from robbit_common.testing import RosProcess
 
     logs = pathlib.Path(tempfile.mkdtemp(prefix='bench_control_loop_'))
     sim_time = {'use_sim_time': True}

@@ -14,7 +14,6 @@ message first): streamed 323 MB for 5 min, 3062 MB for 1 h.
 """
 
 import argparse
-import importlib.util
 import pathlib
 import subprocess
 import sys
@@ -25,11 +24,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def build(path, seconds):
-    spec = importlib.util.spec_from_file_location(
-        'test_bag_factory', ROOT / 'robbit_analysis' / 'test' / 'test_bag_factory.py'
-    )
-    factory = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(factory)
+    from robbit_analysis import synthetic as factory
+
     factory.write_run_bag(
         path,
         brake_times=factory.periodic_brakes(strides=(0.25,), duration=seconds),

@@ -108,7 +108,7 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
     from mcap.reader import make_reader
 
     sys.path.insert(0, str(ROOT / 'tests'))
-    from robbit_testing import resolve_executable
+    from robbit_common.testing import resolve_executable
 
     bag = workdir / f'bench_{factor:g}.mcap'
     recorder_log = workdir / f'recorder_{factor:g}.log'
@@ -180,18 +180,9 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
 
 def claim_domain_id():
     """A ROS_DOMAIN_ID of its own (lock file, as the test runs do), kept while the bench runs."""
-    import fcntl
+    from robbit_common import testing
 
-    for domain in range(101, 161):
-        handle = open(f'/tmp/robbit-ros-domain-{domain}.lock', 'w')  # noqa: SIM115 - held
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        os.environ['ROS_DOMAIN_ID'] = str(domain)
-        return handle
-    raise RuntimeError('no free ROS_DOMAIN_ID in 101..160')
+    return testing.claim_domain_id(101, 160)
 
 
 def main() -> None:

@@ -21,11 +21,8 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import fcntl
-import os
 import pathlib
 import pstats
-import random
 import subprocess
 import sys
 import time
@@ -70,20 +67,10 @@ print(f'RESULT {span:.6f} {wall:.6f} {counts["clock"]} {counts["feedback"]} {cou
 
 
 def claim_domain() -> None:
-    """A ROS_DOMAIN_ID of our own, with the same lock files as the test runs (conftest.py)."""
-    ids = list(range(101, 200))
-    random.shuffle(ids)
-    for domain in ids:
-        handle = open(f'/tmp/robbit-ros-domain-{domain}.lock', 'w')  # noqa: SIM115 - held
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        os.environ['ROS_DOMAIN_ID'] = str(domain)
-        globals()['_domain_lock'] = handle
-        return
-    raise RuntimeError('no free ROS_DOMAIN_ID')
+    """A ROS_DOMAIN_ID of our own, with the same lock files as the test runs."""
+    from robbit_common.testing import claim_domain_id
+
+    globals()['_domain_lock'] = claim_domain_id(101, 199)
 
 
 def run_process(sim_time: float) -> dict:

@@ -71,7 +71,7 @@ async def client_loop(port, stop: threading.Event, result: dict):
 
 
 def run(duration: float, view: bool, state_rate: float | None, workdir: pathlib.Path):
-    from robbit_testing import resolve_executable
+    from robbit_common.testing import resolve_executable
 
     name = 'view' if view else 'plain'
     summary = workdir / f'{name}.json'

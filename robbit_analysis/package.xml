@@ -12,6 +12,8 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>robbit_msgs</exec_depend>
+  <exec_depend>robbit_common</exec_depend>
+  <exec_depend>robbit_bag</exec_depend>
   <exec_depend>robbit_sim</exec_depend>
   <exec_depend>robbit_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
@@ -24,8 +26,6 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
-  <!-- The tests also build bags with robbit_bringup's mcap_writer; not declared, since
-       robbit_bringup runs analyze (exec_depend) and colcon orders on test deps too. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -11,6 +11,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>robbit_msgs</exec_depend>
+  <exec_depend>robbit_common</exec_depend>
+  <exec_depend>robbit_bag</exec_depend>
   <exec_depend>robbit_sim</exec_depend>
   <exec_depend>robbit_control</exec_depend>
   <exec_depend>robbit_analysis</exec_depend>  <!-- demo runs analyze -->

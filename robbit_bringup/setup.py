@@ -8,12 +8,15 @@ sys.path.insert(
 )
 from robbit_setup import robbit_setup
 
+# Executable -> entry point: lib/robbit_bringup/<name>; build_ws.sh links robbit-<name>.
+EXECUTABLES = {
+    'recorder': 'robbit_bringup.recorder:main',
+    'stack': 'robbit_bringup.stack:main',
+    'demo': 'robbit_bringup.demo:main',
+}
+
 robbit_setup(
     'robbit_bringup',
     'Robbit bringup: one YAML, the stack launcher, launch file, MCAP recorder.',
-    {
-        'recorder': 'robbit_bringup.recorder:main',
-        'stack': 'robbit_bringup.stack:main',
-        'demo': 'robbit_bringup.demo:main',
-    },
+    EXECUTABLES,
 )

@@ -11,6 +11,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>robbit_msgs</exec_depend>
+  <exec_depend>robbit_common</exec_depend>
   <exec_depend>robbit_protocols</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-serial</exec_depend>

@@ -8,11 +8,14 @@ sys.path.insert(
 )
 from robbit_setup import robbit_setup
 
+# Executable -> entry point: lib/robbit_control/<name>; build_ws.sh links robbit-<name>.
+EXECUTABLES = {
+    'motor_driver': 'robbit_control.motor_driver:main',
+    'brake_trigger': 'robbit_control.brake_trigger:main',
+}
+
 robbit_setup(
     'robbit_control',
     'Robbit drivers: motor-torque driver and servo-brake trigger (MSI cycle).',
-    {
-        'motor_driver': 'robbit_control.motor_driver:main',
-        'brake_trigger': 'robbit_control.brake_trigger:main',
-    },
+    EXECUTABLES,
 )

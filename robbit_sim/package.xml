@@ -13,8 +13,8 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>robbit_msgs</exec_depend>
+  <exec_depend>robbit_common</exec_depend>
   <exec_depend>robbit_protocols</exec_depend>
-  <exec_depend>robbit_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-serial</exec_depend>

@@ -7,10 +7,9 @@ import importlib
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 
-from robbit_testing import ROBBIT_MESSAGE_TYPES, filled_message
+from robbit_common.testing import ROBBIT_MESSAGE_TYPES, filled_message, spin_until_stopped
 
 
 def main():
@@ -33,13 +32,7 @@ def main():
             pub.publish(msg)
 
     node.create_timer(0.1, publish_all)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin_until_stopped(node)
 
 
 if __name__ == '__main__':

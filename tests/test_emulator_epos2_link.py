@@ -6,9 +6,9 @@ retried, or end in zero current with a clear message, and the link must recover 
 disconnect.  (In tests/: the driver package and the emulator package do not import each other.)
 """
 
-import threading
 import time
 
+from epos2_plant import Plant, running_epos2
 import pytest
 
 from robbit_control.epos2 import (
@@ -26,24 +26,6 @@ from robbit_sim.emulators.epos2_emulator import Epos2Emulator
 TIMEOUT = 0.05
 
 
-class Plant:
-    """Stands in for the sim: records current commands, supplies feedback."""
-
-    def __init__(self):
-        self.lock = threading.Lock()
-        self.commands = []
-        self.position, self.velocity = 100_000, -1500
-
-    def on_current_setpoint(self, current_ma):
-        with self.lock:
-            self.commands.append(current_ma)
-
-    def feedback(self):
-        with self.lock:
-            last = self.commands[-1] if self.commands else 0
-            return self.position, self.velocity, last
-
-
 @pytest.fixture
 def plant():
     return Plant()
@@ -51,16 +33,8 @@ def plant():
 
 @pytest.fixture
 def emulator(plant, tmp_path):
-    emu = Epos2Emulator(
-        plant.on_current_setpoint,
-        plant.feedback,
-        link=str(tmp_path / 'epos2'),
-        frame_timeout=0.02,
-        ack_timeout=0.02,
-    )
-    emu.start()
-    yield emu
-    emu.stop()
+    with running_epos2(plant, tmp_path) as emu:
+        yield emu
 
 
 @pytest.fixture

@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from robbit_testing import resolve_executable
+from robbit_common.testing import resolve_executable
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PYTHON_PACKAGES = ('robbit_sim', 'robbit_control', 'robbit_bringup', 'robbit_analysis')

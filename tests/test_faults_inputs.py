@@ -15,10 +15,10 @@ import subprocess
 import numpy as np
 import pytest
 
-from robbit_analysis.bag import BagError, describe_salvage, read_bag, salvage_file
-from robbit_control.params import StartupError, check_params_file
+from robbit_bag.reader import BagError, describe_salvage, read_bag, salvage_file
+from robbit_common.params import StartupError, check_params_file
+from robbit_common.testing import resolve_executable
 from robbit_sim.motive_csv import read_motive_csv, write_motive_csv
-from robbit_testing import resolve_executable
 
 GARBAGE = bytes(range(256)) * 4
 TEXT = b'hello, this is not what you think it is\nsecond line\n'
@@ -31,7 +31,7 @@ def make_bag(path: pathlib.Path, n: int = 3000, flush_every: int = 500) -> pathl
 
     from rclpy.serialization import serialize_message
 
-    from robbit_bringup.mcap_writer import McapBagWriter, qos_dict
+    from robbit_bag.writer import McapBagWriter, qos_dict
     from robbit_msgs.msg import EncoderState
 
     writer = McapBagWriter(path)

@@ -24,7 +24,8 @@ import time
 
 import pytest
 
-from robbit_control import servo_link as sl
+from robbit_control.servo_client import ServoClient
+from robbit_protocols import servo_line as sl
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SKETCH = ROOT / 'firmware' / 'robbit_servo' / 'robbit_servo.ino'
@@ -185,8 +186,8 @@ def uno(harness, firmware_elf):
     board.stop()
 
 
-def open_link(uno: Uno) -> sl.ServoLink:
-    """The host's ServoLink on the Uno's pty; the CPU boots as the port opens (a DTR reset)."""
+def open_link(uno: Uno) -> ServoClient:
+    """The host's ServoClient on the Uno's pty; the CPU boots as the port opens (a DTR reset)."""
     import serial
 
     def factory(port, **options):
@@ -194,7 +195,7 @@ def open_link(uno: Uno) -> sl.ServoLink:
         uno.boot()
         return handle
 
-    return sl.ServoLink(uno.port, reply_timeout=0.5, ready_timeout=5.0, serial_factory=factory)
+    return ServoClient(uno.port, reply_timeout=0.5, ready_timeout=5.0, serial_factory=factory)
 
 
 def test_real_firmware_answers_the_host_link(uno):

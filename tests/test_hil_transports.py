@@ -11,9 +11,9 @@
 (In tests/: the driver package and the emulator package do not import each other.)
 """
 
-import threading
 import time
 
+from epos2_plant import Plant, running_epos2
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
@@ -40,46 +40,15 @@ def wait_for(predicate, timeout=5.0, what='condition'):
         time.sleep(0.005)
 
 
-class Plant:
-    """Stands in for the sim: records current commands, supplies feedback."""
-
-    def __init__(self):
-        self.lock = threading.Lock()
-        self.commands = []
-        self.position, self.velocity = 123_456, -1500
-
-    def on_current_setpoint(self, current_ma):
-        with self.lock:
-            self.commands.append(current_ma)
-
-    def feedback(self):
-        with self.lock:
-            last = self.commands[-1] if self.commands else 0
-            return self.position, self.velocity, last
-
-    @property
-    def last(self):
-        with self.lock:
-            return self.commands[-1] if self.commands else None
-
-
 @pytest.fixture
 def plant():
-    return Plant()
+    return Plant(position=123_456)
 
 
 @pytest.fixture
 def epos2(plant, tmp_path):
-    emu = Epos2Emulator(
-        plant.on_current_setpoint,
-        plant.feedback,
-        link=str(tmp_path / 'epos2'),
-        frame_timeout=0.02,
-        ack_timeout=0.02,
-    )
-    emu.start()
-    yield emu
-    emu.stop()
+    with running_epos2(plant, tmp_path) as emu:
+        yield emu
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ import sys
 import pytest
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 
-from robbit_testing import ROBBIT_MESSAGE_TYPES, filled_message
+from robbit_common.testing import ROBBIT_MESSAGE_TYPES, filled_message
 
 pytestmark = pytest.mark.ros
 

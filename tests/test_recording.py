@@ -13,7 +13,7 @@ PUBLISHED = re.compile(r'\]: published: (.*)$', re.MULTILINE)
 
 
 def published_counts(log_dir):
-    """Per-topic counts each node logged when it went (robbit_control.published)."""
+    """Per-topic counts each node logged when it went (robbit_common.published)."""
     counts = {}
     for log in log_dir.glob('*.log'):
         for line in PUBLISHED.findall(log.read_text(errors='replace')):

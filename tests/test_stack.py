@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-from robbit_testing import resolve_executable
+from robbit_common.testing import resolve_executable
 
 pytestmark = pytest.mark.ros
 

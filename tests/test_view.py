@@ -17,7 +17,7 @@ import time
 from foxglove_client import FoxgloveClient
 import pytest
 
-from robbit_testing import resolve_executable
+from robbit_common.testing import resolve_executable
 
 pytestmark = pytest.mark.ros
 
@@ -73,7 +73,6 @@ async def watch(port, seconds_of_frames=6.0):
 
 
 def test_stack_view_serves_scene_plots_time_and_parameters(tmp_path):
-    from robbit_analysis.bag import read_bag
     from robbit_analysis.scene import (
         CYLINDER_TO_Y,
         Geometry,
@@ -81,6 +80,7 @@ def test_stack_view_serves_scene_plots_time_and_parameters(tmp_path):
         quaternion_multiply,
         world_quaternion,
     )
+    from robbit_bag.reader import read_bag
 
     port = free_port()
     cmd = [

@@ -3,12 +3,14 @@
 
 Every ``import`` statement counts, also the lazy ones inside functions: a cycle hidden behind a
 function-level import is still a cycle for a reader.  Modules are the files under
-``<package>/<package>/`` of each ROS package of this repository (tests are not part of the graph).
+``<package>/<package>/`` of each ROS package of this repository; a package's ``test/`` files
+count for its package graph too (a test importing a package is a dependency of the package).
 
-    tools/import_graph.py            # package graph, cycles; exit 1 if there is any cycle
+    tools/import_graph.py            # package graph, cycles; exit 1 on any problem
     tools/import_graph.py --modules  # also every module's in-repo imports
 
-Exit status 1 when a module cycle exists or a package pair depends both ways.
+Exit status 1 when a module cycle exists, a package pair depends both ways, or a pair that
+must stay apart (SEPARATE: the drivers and the sim) imports the other.
 """
 
 from __future__ import annotations
@@ -19,6 +21,9 @@ from pathlib import Path
 import sys
 
 ROOT = Path(__file__).resolve().parent.parent
+# Packages that must not import each other in either direction: the drivers and the sim meet
+# only over topics and through robbit_protocols (docs/design.md, "Packages").
+SEPARATE = (('robbit_control', 'robbit_sim'),)
 
 
 def package_dirs(root: Path) -> dict[str, Path]:
@@ -71,6 +76,12 @@ def build(root: Path) -> tuple[dict[str, set[str]], dict[str, str]]:
     for name, path in modules.items():
         raw = imports_of(path, name, path.name == '__init__.py')
         graph[name] = {m for m in raw if m in modules and m != name}
+    # Test files: not modules anyone imports, but their imports are their package's.
+    for pkg, pkg_root in package_dirs(root).items():
+        for path in sorted((pkg_root.parent / 'test').glob('*.py')):
+            name = f'{pkg}/test/{path.name}'
+            owner[name] = pkg
+            graph[name] = {m for m in imports_of(path, name, False) if m in modules}
     return graph, owner
 
 
@@ -146,6 +157,12 @@ def main(argv: list[str] | None = None) -> int:
     for a, b in both_ways:
         print(f'packages depend both ways: {a} <-> {b}')
         bad += 1
+    for a, b in SEPARATE:
+        for src, dst in ((a, b), (b, a)):
+            for mod in sorted(m for m, deps in graph.items() if owner[m] == src):
+                if any(owner[d] == dst for d in graph[mod]):
+                    print(f'{src} must not import {dst}: {mod}')
+                    bad += 1
     pkg_cycles = cycles(pkg_graph)
     for component in pkg_cycles:
         if len(component) > 2:
@@ -162,8 +179,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.modules:
         for mod in sorted(graph):
             print(f'  {mod}: {", ".join(sorted(graph[mod]))}')
+    n_tests = sum('/test/' in m for m in graph)
+    edges = sum(map(len, graph.values()))
     print(
-        f'{len(graph)} modules, {sum(map(len, graph.values()))} in-repo imports, {bad} problem(s)'
+        f'{len(graph) - n_tests} modules, {n_tests} test files, {edges} imports, {bad} problem(s)'
     )
     return 1 if bad else 0
 

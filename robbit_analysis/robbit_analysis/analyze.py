@@ -1,6 +1,6 @@
 """``analyze BAG... --out DIR [--window S] [--salvage] [--no-plots]``: gait figures of bags.
 
-Writes DIR/report.json (``{"bags": [entry, ...]}``, one entry per bag, DESIGN §6 fields and
+Writes DIR/report.json (``{"bags": [entry, ...]}``, one entry per bag, docs/design.md §6 fields and
 more), DIR/report.csv (the same rows, flat), and PNGs: per bag ``<name>_timeseries.png`` and
 ``<name>_cycles.png``, across bags ``speed_vs_impulse_per_distance.png``. Prints one summary
 line per bag. Exit status: 0 all analysed, 1 some bag could not be read (named, with a hint),
@@ -22,7 +22,6 @@ import sys
 
 import numpy as np
 
-from robbit_analysis.bag import BagError, Run, describe_salvage, read_bag, read_columns
 from robbit_analysis.metrics import (
     DEFAULT_WINDOW,
     CubeParams,
@@ -30,6 +29,7 @@ from robbit_analysis.metrics import (
     compute_gait_figures,
     planar_from_pose,
 )
+from robbit_bag.reader import BagError, Run, describe_salvage, read_bag, read_columns
 
 TOPICS = ('sim/state', 'mocap/pose', 'brake/events', 'motor/state')
 # The fields the analysis reads (streamed as columns: memory grows with these, not the bag).
@@ -46,7 +46,7 @@ FIELDS = {
 }
 LONG_RUN = 60.0  # [s] a longer run gets the rolling plot and a zoomed time series
 
-# report.csv columns, in order (the DESIGN §6 fields first).
+# report.csv columns, in order (the docs/design.md §6 fields first).
 CSV_FIELDS = (
     'name',
     'bag',

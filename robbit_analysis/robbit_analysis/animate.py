@@ -23,8 +23,8 @@ import sys
 import numpy as np
 
 from robbit_analysis import scene
-from robbit_analysis.bag import BagError, read_bag
 from robbit_analysis.metrics import planar_from_pose
+from robbit_bag.reader import BagError, read_bag
 
 TOPICS = ('sim/state', 'motor/state', 'mocap/pose', 'brake/command')
 TRAIL = 2.0  # [s] of sim time

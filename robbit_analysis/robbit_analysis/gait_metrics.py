@@ -28,7 +28,7 @@ import threading
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import (
@@ -40,10 +40,11 @@ from rclpy.qos import (
 from rclpy.signals import SignalHandlerOptions
 
 from robbit_analysis.metrics import CubeParams, OnlineGaitMetrics, planar_from_pose
-from robbit_control import params as robbit_params
-from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
-from robbit_control.polled import PolledGroup, never_dispatched, spin_polled, take_all
-from robbit_control.published import CountedPublishers
+from robbit_common import params as robbit_params
+from robbit_common.param_spec import ParamSpec
+from robbit_common.params import STARTUP_ERRORS, RobbitNode, startup_failed
+from robbit_common.polled import PolledGroup, never_dispatched, spin_polled, take_all
+from robbit_common.published import CountedPublishers
 from robbit_msgs.msg import BrakeEvent, GaitMetrics, RobotState
 
 SOURCES = ('auto', 'mocap', 'sim')
@@ -54,68 +55,67 @@ def _seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+GAIT_METRICS_PARAMETERS = (
+    ParamSpec('window', 10.0, '', 'sliding window of the figures [s]', 0.1, 600.0, True),
+    ParamSpec(
+        'publish_period',
+        1.0,
+        '',
+        'publish period [s] (node clock: sim time with use_sim_time)',
+        0.01,
+        60.0,
+        True,
+    ),
+    ParamSpec(
+        'latency',
+        0.1,
+        '',
+        'the window ends this long before now [s]: samples and brake '
+        'events of one instant come on different topics and may arrive apart',
+        0.0,
+        10.0,
+        True,
+    ),
+    ParamSpec(
+        'source',
+        'auto',
+        '',
+        'trajectory: auto (mocap/pose once it arrives, else sim/state), mocap or sim',
+        read_only=True,
+    ),
+    ParamSpec(
+        'poll_period',
+        0.005,
+        '',
+        'sim/state and mocap/pose are taken in batches this often [s] (wall time)',
+        0.001,
+        0.5,
+        True,
+    ),
+    ParamSpec(
+        'history_depth',
+        1000,
+        '',
+        'subscription history of sim/state and mocap/pose [messages]: '
+        'holds what arrives between two takes (1000: 1 s of 1 kHz states)',
+        read_only=True,
+    ),
+)
+
+
 class GaitMetricsNode(CountedPublishers, RobbitNode):
     """Keeps a sliding window of trajectory and brakes; publishes the figures at 1 Hz."""
 
     def __init__(self) -> None:
         super().__init__('gait_metrics')
         self.add_on_set_parameters_callback(self._validate)
-        window = self.declare_parameter(
-            'window',
-            10.0,
-            ParameterDescriptor(
-                description='sliding window of the figures [s]',
-                floating_point_range=[FloatingPointRange(from_value=0.1, to_value=600.0)],
-                read_only=True,
-            ),
-        ).value
-        period = self.declare_parameter(
-            'publish_period',
-            1.0,
-            ParameterDescriptor(
-                description='publish period [s] (node clock: sim time with use_sim_time)',
-                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
-                read_only=True,
-            ),
-        ).value
-        self.latency = self.declare_parameter(
-            'latency',
-            0.1,
-            ParameterDescriptor(
-                description='the window ends this long before now [s]: samples and brake '
-                'events of one instant come on different topics and may arrive apart',
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
-                read_only=True,
-            ),
-        ).value
-        self.source = self.declare_parameter(
-            'source',
-            'auto',
-            ParameterDescriptor(
-                description='trajectory: auto (mocap/pose once it arrives, else sim/state), '
-                'mocap or sim',
-                read_only=True,
-            ),
-        ).value
-        self.poll_period = self.declare_parameter(
-            'poll_period',
-            0.005,
-            ParameterDescriptor(
-                description='sim/state and mocap/pose are taken in batches this often [s] '
-                '(wall time)',
-                floating_point_range=[FloatingPointRange(from_value=0.001, to_value=0.5)],
-                read_only=True,
-            ),
-        ).value
-        depth = self.declare_parameter(
-            'history_depth',
-            1000,
-            ParameterDescriptor(
-                description='subscription history of sim/state and mocap/pose [messages]: '
-                'holds what arrives between two takes (1000: 1 s of 1 kHz states)',
-                read_only=True,
-            ),
-        ).value
+        values = robbit_params.declare_all(self, GAIT_METRICS_PARAMETERS)
+        window = values['window']
+        period = values['publish_period']
+        self.latency = values['latency']
+        self.source = values['source']
+        self.poll_period = values['poll_period']
+        depth = values['history_depth']
         cube = CubeParams()
         self.mocap = OnlineGaitMetrics(window, cube)
         self.sim = OnlineGaitMetrics(window, cube)

@@ -34,26 +34,23 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 
-from robbit_analysis.bag import DAMAGE_ERRORS, BagError, check_mcap, has_footer
+from robbit_bag.reader import DAMAGE_ERRORS, BagError, check_mcap, has_footer
+from robbit_bag.writer import adapt_qos_to_offers, parse_qos_profiles
 
 CLOCK_TOPIC = '/clock'
 
 
 def recorded_qos(metadata: dict) -> QoSProfile:
     """Publisher QoS from a channel's offered_qos_profiles (rosbag2's rule, deep history)."""
-    import yaml
-
-    offers = yaml.safe_load(metadata.get('offered_qos_profiles') or '[]') or []
-    reliable = bool(offers) and all(o.get('reliability') in ('reliable', 1) for o in offers)
-    transient = bool(offers) and all(o.get('durability') in ('transient_local', 1) for o in offers)
+    rule = adapt_qos_to_offers(parse_qos_profiles(metadata.get('offered_qos_profiles') or ''))
     return QoSProfile(
         history=QoSHistoryPolicy.KEEP_LAST,
         depth=1000,  # never overwrite unacknowledged samples of a reliable stream
         reliability=QoSReliabilityPolicy.RELIABLE
-        if reliable
+        if rule['reliability'] == 'reliable'
         else QoSReliabilityPolicy.BEST_EFFORT,
         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL
-        if transient
+        if rule['durability'] == 'transient_local'
         else QoSDurabilityPolicy.VOLATILE,
     )
 
@@ -71,7 +68,7 @@ def check_bag(path) -> None:
     if not has_footer(path):
         raise BagError(
             f'{path}: truncated (no MCAP footer: the recorder was killed); rewrite it first '
-            'with robbit_analysis.bag.salvage_file'
+            'with robbit_bag.reader.salvage_file'
         )
     try:
         with open(path, 'rb') as f:
@@ -138,7 +135,7 @@ class Player:
             raise BagError(
                 f'{self.path}: damaged data after {self.published} messages '
                 f'({type(error).__name__}: {error}); rewrite it with '
-                'robbit_analysis.bag.salvage_file'
+                'robbit_bag.reader.salvage_file'
             ) from None
 
     def _play_once(self) -> None:
@@ -238,8 +235,8 @@ def start_view(bag, port: int, namespace: str = '/'):
     """The view process for a replay, drawing the disc of the bag's run parameters."""
     from ament_index_python.packages import get_package_prefix
 
-    from robbit_analysis.bag import read_bag
     from robbit_analysis.scene import Geometry
+    from robbit_bag.reader import read_bag
 
     geometry = Geometry.from_run_parameters(read_bag(bag, topics=[]).parameters)
     executable = os.path.join(

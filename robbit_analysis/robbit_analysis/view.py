@@ -20,7 +20,7 @@ What a viewer gets (log times and the server time are the run's sim time):
   answer, accepted or the reason it was refused, comes back as the parameter value and a
   status message).
 
-Cost on the realtime graph (DESIGN §3): one process. The high-rate streams (sim/state,
+Cost on the realtime graph (docs/design.md §3): one process. The high-rate streams (sim/state,
 motor/state, mocap/pose) are not delivered to callbacks: they are subscriptions with a
 history of one sample, best effort, on a node no executor spins, and the frame loop takes the
 latest sample of each when it draws a frame (DDS drops the rest), so their cost does not grow
@@ -41,9 +41,6 @@ import time
 
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     ParameterEvent,
 )
 import rclpy
@@ -59,6 +56,8 @@ from rclpy.qos import (
 
 from robbit_analysis import scene
 from robbit_analysis.metrics import planar_from_pose
+from robbit_common import params as robbit_params
+from robbit_common.param_spec import ParamSpec
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, GaitMetrics, MotorState, RobotState
 
 DEFAULT_PORT = 8765
@@ -361,6 +360,25 @@ def as_dict(msg, fields) -> dict:
     return out
 
 
+VIEW_PARAMETERS = (
+    ParamSpec('rate', 30.0, '', 'frames per second of wall time [Hz]', 1.0, 120.0, True),
+    ParamSpec(
+        'port', DEFAULT_PORT, '', 'WebSocket port (0: any free port, logged)', 0, 65535, True
+    ),
+    ParamSpec('host', '127.0.0.1', '', 'address to listen on', read_only=True),
+    ParamSpec('trail', 3.0, '', 'CoM trail length [s] of sim time', 0.0, 60.0, True),
+    ParamSpec(
+        'backlog',
+        64,
+        '',
+        'messages buffered per client before the oldest is dropped',
+        8,
+        100000,
+        True,
+    ),
+)
+
+
 class ViewNode:
     """The view process: ROS side (samplers + EventsExecutor) and the Foxglove server."""
 
@@ -377,47 +395,12 @@ class ViewNode:
             enable_rosout=False,
             start_parameter_services=False,
         )
-        self.rate = n.declare_parameter(
-            'rate',
-            30.0,
-            ParameterDescriptor(
-                description='frames per second of wall time [Hz]',
-                floating_point_range=[FloatingPointRange(from_value=1.0, to_value=120.0)],
-                read_only=True,
-            ),
-        ).value
-        self.port = n.declare_parameter(
-            'port',
-            DEFAULT_PORT,
-            ParameterDescriptor(
-                description='WebSocket port (0: any free port, logged)',
-                integer_range=[IntegerRange(from_value=0, to_value=65535)],
-                read_only=True,
-            ),
-        ).value
-        self.host = n.declare_parameter(
-            'host',
-            '127.0.0.1',
-            ParameterDescriptor(description='address to listen on', read_only=True),
-        ).value
-        self.trail_seconds = n.declare_parameter(
-            'trail',
-            3.0,
-            ParameterDescriptor(
-                description='CoM trail length [s] of sim time',
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)],
-                read_only=True,
-            ),
-        ).value
-        self.backlog = n.declare_parameter(
-            'backlog',
-            64,
-            ParameterDescriptor(
-                description='messages buffered per client before the oldest is dropped',
-                integer_range=[IntegerRange(from_value=8, to_value=100000)],
-                read_only=True,
-            ),
-        ).value
+        values = robbit_params.declare_all(n, VIEW_PARAMETERS)
+        self.rate = values['rate']
+        self.port = values['port']
+        self.host = values['host']
+        self.trail_seconds = values['trail']
+        self.backlog = values['backlog']
         radius = n.declare_parameter('radius', scene.DEFAULT_RADIUS).value
         eccentricity = n.declare_parameter('eccentricity', scene.DEFAULT_ECCENTRICITY).value
         try:

@@ -1,34 +1,20 @@
 """The offline analysis on bags built from a known trajectory and known brake events.
 
-Expected values follow from the construction (test_bag_factory.py), not from earlier runs:
+Expected values follow from the construction (robbit_analysis.synthetic), not from earlier runs:
 window (10, 20] s, x = v t + A sin(2π t) so Δx = 10 v exactly, brakes every 0.25 s from 0.5 s
 so 40 brakes lie in the window.
 """
 
 import json
 import math
-import pathlib
 
 import numpy as np
 import pytest
 
+from robbit_analysis import synthetic as bf
 from robbit_analysis.analyze import analyze_bag, main
 from robbit_analysis.metrics import CubeParams
 from robbit_analysis.theory.cube import cube_impulse_per_distance
-
-FACTORY = pathlib.Path(__file__).with_name('test_bag_factory.py')
-
-
-def _factory():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location('test_bag_factory', FACTORY)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-bf = _factory()
 
 
 def test_period_1_run_gives_the_constructed_figures(tmp_path):

@@ -1,23 +1,9 @@
 """robbit-animate on recorded bags: frame counts (duration x fps / speed), GIF and MP4, errors."""
 
-import pathlib
-
 import numpy as np
 import pytest
 
-FACTORY = pathlib.Path(__file__).with_name('test_bag_factory.py')
-
-
-def _factory():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location('test_bag_factory', FACTORY)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-bf = _factory()
+from robbit_analysis import synthetic as bf
 
 
 @pytest.fixture(scope='module')

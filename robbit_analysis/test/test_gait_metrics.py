@@ -8,27 +8,13 @@ instant (different topics) on the same side of the window end.
 """
 
 import math
-import pathlib
 
 import pytest
 
+from robbit_analysis import synthetic as bf
 from robbit_analysis.analyze import figures_for, run_series
-from robbit_analysis.bag import read_bag
 from robbit_analysis.metrics import OnlineGaitMetrics, compute_gait_figures
-
-FACTORY = pathlib.Path(__file__).with_name('test_bag_factory.py')
-
-
-def _factory():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location('test_bag_factory', FACTORY)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-bf = _factory()
+from robbit_bag.reader import read_bag
 
 
 def test_online_accumulator_matches_offline_function():

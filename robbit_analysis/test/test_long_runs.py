@@ -1,24 +1,10 @@
 """Long bags: streamed columns equal the whole-bag reader, --start/--end windows, the rolling
 plot and the zoomed time series."""
 
-import pathlib
-
 import numpy as np
 import pytest
 
-FACTORY = pathlib.Path(__file__).with_name('test_bag_factory.py')
-
-
-def _factory():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location('test_bag_factory', FACTORY)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-bf = _factory()
+from robbit_analysis import synthetic as bf
 
 
 @pytest.fixture(scope='module')
@@ -32,7 +18,7 @@ def long_bag(tmp_path_factory):
 
 def test_streamed_columns_equal_the_whole_bag_reader(long_bag):
     from robbit_analysis.analyze import FIELDS
-    from robbit_analysis.bag import read_bag, read_columns
+    from robbit_bag.reader import read_bag, read_columns
 
     whole = read_bag(long_bag)
     streamed = read_columns(long_bag, FIELDS)
@@ -106,7 +92,7 @@ def _mixed_bag(path, *, indexed=True):
     from mcap.writer import IndexType, Writer
     from rclpy.serialization import serialize_message
 
-    from robbit_bringup.mcap_writer import message_definition
+    from robbit_bag.writer import message_definition
     from robbit_msgs.msg import MotorState, RobotState
 
     with open(path, 'wb') as f:
@@ -144,7 +130,7 @@ def _mixed_bag(path, *, indexed=True):
 
 @pytest.mark.parametrize('indexed', [True, False])
 def test_streamed_columns_across_chunks_layouts_and_order(tmp_path, indexed):
-    from robbit_analysis.bag import read_bag, read_columns
+    from robbit_bag.reader import read_bag, read_columns
 
     path = tmp_path / 'mixed.mcap'
     _mixed_bag(path, indexed=indexed)

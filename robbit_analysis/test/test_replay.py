@@ -4,31 +4,18 @@ The replay runs as its own process; the test node subscribes to a reliable topic
 the transient-local brake events and /clock, and checks contents, order and pacing.
 """
 
-import pathlib
 import time
 
 import pytest
 
-FACTORY = pathlib.Path(__file__).with_name('test_bag_factory.py')
-
-
-def _factory():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location('test_bag_factory', FACTORY)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-bf = _factory()
+from robbit_analysis import synthetic as bf
 
 
 def test_recorded_qos_follows_the_offers():
     from rclpy.qos import QoSDurabilityPolicy, QoSReliabilityPolicy
 
     from robbit_analysis.replay import recorded_qos
-    from robbit_bringup.mcap_writer import qos_dict, qos_profiles_yaml
+    from robbit_bag.writer import qos_dict, qos_profiles_yaml
 
     events = recorded_qos(
         {
@@ -55,7 +42,7 @@ def test_replay_publishes_contents_clock_and_timing(ros_processes, test_node, tm
     from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
     from rosgraph_msgs.msg import Clock
 
-    from robbit_analysis.bag import read_bag
+    from robbit_bag.reader import read_bag
     from robbit_msgs.msg import BrakeEvent, MotorState
 
     bag = tmp_path / 'play.mcap'

@@ -1,4 +1,6 @@
-"""The Robbit node graph (DESIGN.md §3) as data, shared by `stack` and the launch file.
+"""The Robbit node graph (docs/design.md §3) as data, shared by `stack` and the launch file.
+
+The topics themselves (names, types, QoS) are the contract of ``robbit_common.topics``.
 
 Each node is a separate process started from its installed executable, in the /robbit
 namespace, with the one parameter file and `use_sim_time` (all but the sim, which is the
@@ -12,7 +14,9 @@ from collections import Counter
 from dataclasses import dataclass
 import os
 
-NAMESPACE = '/robbit'
+from robbit_common import topics
+
+NAMESPACE = topics.NAMESPACE
 # The nodes on the sample -> brake path: the stack starts them at a higher CPU priority (nice
 # CONTROL_NICE, when the user may) so that on a loaded host the recorder, mocap, the view and
 # other programs wait for them, not the other way round.
@@ -22,32 +26,9 @@ CONTROL_PATH = frozenset(
 CONTROL_NICE = -10
 SERIAL_ENCODER_TIMEOUT = 0.1  # [s] brake_trigger encoder_timeout over the serial EPOS2 link
 
-# Topics of the stack, relative to the namespace (absolute ones start with '/').
-RECORDED_TOPICS = (
-    '/clock',
-    'sim/state',
-    'hw/motor/feedback',
-    'hw/motor/command',
-    'hw/servo/command',
-    'encoder',
-    'motor/torque_setpoint',
-    'motor/state',
-    'brake/command',
-    'brake/events',
-    'mocap/pose',
-    'gait/metrics',
-)
-
-# The live Foxglove view (robbit_analysis.view, `stack --view`): what it takes from the graph.
-# It runs on the wall clock (no /clock subscription) and polls the high-rate streams.
-VIEW_TOPICS = (
-    'sim/state',
-    'motor/state',
-    'mocap/pose',
-    'brake/command',
-    'brake/events',
-    'gait/metrics',
-)
+# Topics of the stack and what the recorder and the view take: the contract in robbit_common.
+RECORDED_TOPICS = topics.RECORDED_TOPICS
+VIEW_TOPICS = topics.VIEW_TOPICS
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """The health of a run, read from what its nodes log: ROS-free, used by the stack's summary.
 
 Every node of the stack logs on shutdown what it published and what its subscriptions
-delivered (robbit_control.published), the drivers log each watchdog / stale-encoder trip as an
+delivered (robbit_common.published), the drivers log each watchdog / stale-encoder trip as an
 ERROR, and the recorder logs the messages it lost (gaps in the publishers' sequence numbers).
 `NodeHealth.feed(line)` collects those from one node's output; `run_health` turns them into
 the figures of the run summary: samples that reached the controller, trips, recorder losses.

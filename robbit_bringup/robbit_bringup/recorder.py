@@ -5,7 +5,7 @@
 
 Subscribes raw (CDR bytes, no deserialisation) to every requested topic as soon as a publisher
 for it appears (discovery keeps running until stop), with rosbag2's QoS rule: reliable /
-transient-local only if every publisher offers it. The file layout is mcap_writer's (rosbag2
+transient-local only if every publisher offers it. The file layout is robbit_bag.writer's (rosbag2
 conventions).
 
 Messages are not dispatched by the executor one callback at a time: every ``poll_period`` s of
@@ -56,9 +56,6 @@ import sys
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 import rclpy
@@ -73,7 +70,7 @@ from rclpy.qos import (
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
-from robbit_bringup.mcap_writer import (
+from robbit_bag.writer import (
     COMPRESSIONS,
     McapBagWriter,
     adapt_qos_to_offers,
@@ -82,47 +79,24 @@ from robbit_bringup.mcap_writer import (
     message_definition,
     qos_dict,
 )
-from robbit_control import params as robbit_params
-from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
-from robbit_control.polled import PolledGroup, take_all
-from robbit_control.polled import never_dispatched as _never_dispatched
+from robbit_common import params as robbit_params
+from robbit_common import topics as contract
+from robbit_common.param_spec import ParamSpec
+from robbit_common.params import STARTUP_ERRORS, RobbitNode, startup_failed
+from robbit_common.polled import PolledGroup, take_all
+from robbit_common.polled import never_dispatched as _never_dispatched
 
-# DESIGN §4: every robbit topic (relative, so the namespace moves them), mocap and /clock.
-DEFAULT_TOPICS = [
-    'motor/torque_setpoint',
-    'motor/state',
-    'encoder',
-    'brake/command',
-    'brake/events',
-    'sim/state',
-    'hw/motor/command',
-    'hw/motor/feedback',
-    'hw/servo/command',
-    'gait/metrics',
-    'mocap/pose',
-    '/clock',
-]
+# docs/design.md §4: every robbit topic (relative, so the namespace moves them), mocap and /clock.
+DEFAULT_TOPICS = list(contract.RECORDED_TOPICS)
 ALL_TOPICS = '*'
 TAKE_LIMIT = 20000  # messages taken from one subscription per poll at most
 FUTURE_STAMP_NS = 1_000_000_000  # a stamp this far ahead of /clock does not advance the time
 UINT64_MAX = (1 << 64) - 1
 _NEVER_RECORDED = ('/rosout', '/parameter_events')
-# DESIGN §4 types and the QoS the stack's publishers offer, subscribed at start-up (see
-# Recorder.subscribe_expected); discovery corrects any that the real offers contradict.
-EXPECTED_TOPICS = {
-    'motor/torque_setpoint': ('robbit_msgs/msg/MotorCommand', 'reliable', 'volatile'),
-    'motor/state': ('robbit_msgs/msg/MotorState', 'reliable', 'volatile'),
-    'encoder': ('robbit_msgs/msg/EncoderState', 'best_effort', 'volatile'),
-    'brake/command': ('robbit_msgs/msg/BrakeCommand', 'reliable', 'volatile'),
-    'brake/events': ('robbit_msgs/msg/BrakeEvent', 'reliable', 'transient_local'),
-    'sim/state': ('robbit_msgs/msg/RobotState', 'reliable', 'volatile'),
-    'hw/motor/command': ('robbit_msgs/msg/HwMotorCommand', 'reliable', 'volatile'),
-    'hw/motor/feedback': ('robbit_msgs/msg/HwMotorFeedback', 'best_effort', 'volatile'),
-    'hw/servo/command': ('robbit_msgs/msg/HwServoCommand', 'reliable', 'volatile'),
-    'gait/metrics': ('robbit_msgs/msg/GaitMetrics', 'reliable', 'volatile'),
-    'mocap/pose': ('geometry_msgs/msg/PoseStamped', 'best_effort', 'volatile'),
-    '/clock': ('rosgraph_msgs/msg/Clock', 'reliable', 'volatile'),
-}
+# The types and the QoS the stack's publishers offer (robbit_common.topics), subscribed at
+# start-up (see Recorder.subscribe_expected); discovery corrects any that the real offers
+# contradict.
+EXPECTED_TOPICS = {t.name: (t.type, t.reliability, t.durability) for t in contract.TOPICS}
 
 
 def _stricter(adapted: dict, record: dict) -> bool:
@@ -203,92 +177,77 @@ def message_class(type_name: str):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
+RECORDER_PARAMETERS = (
+    ParamSpec('output', 'runs/run.mcap', '', 'path of the .mcap file to write', read_only=True),
+    ParamSpec(
+        'topics',
+        DEFAULT_TOPICS,
+        '',
+        "topics to record (relative names resolve in the namespace); '*' records every topic",
+        read_only=True,
+    ),
+    ParamSpec(
+        'flush_period',
+        0.5,
+        '',
+        'wall-clock period of file flushes [s]: the most a crash loses',
+        0.05,
+        60.0,
+        True,
+    ),
+    ParamSpec('compression', 'zstd', '', 'chunk compression: zstd, lz4 or none', read_only=True),
+    ParamSpec(
+        'run_parameters',
+        '',
+        '',
+        "the run's parameters for the robbit metadata record: a YAML/JSON file path or text",
+        read_only=True,
+    ),
+    ParamSpec(
+        'discovery_period', 0.2, '', 'wall-clock period of topic discovery [s]', 0.01, 10.0, True
+    ),
+    ParamSpec(
+        'queue_depth',
+        10000,
+        '',
+        'subscription history depth [messages] (rosbag2 uses 10; 10000 holds '
+        '10 s of a 1 kHz topic while the process is starved of CPU)',
+        1,
+        100000,
+        True,
+    ),
+    ParamSpec('overwrite', False, '', 'replace an existing output file', read_only=True),
+    ParamSpec(
+        'poll_period',
+        0.01,
+        '',
+        'wall-clock period of taking the queued messages [s]; queue_depth '
+        'must hold what a topic brings in that time',
+        0.001,
+        1.0,
+        True,
+    ),
+    ParamSpec('fsync', False, '', 'fsync on every flush (power-loss safety)', read_only=True),
+)
+
+
 class Recorder(RobbitNode):
     """Discovers the requested topics, subscribes raw and writes them to one MCAP file."""
 
     def __init__(self) -> None:
         super().__init__('recorder')
         self.add_on_set_parameters_callback(self._validate_parameters)
-        output = self.declare_parameter(
-            'output',
-            'runs/run.mcap',
-            ParameterDescriptor(description='path of the .mcap file to write', read_only=True),
-        ).value
-        topics = self.declare_parameter(
-            'topics',
-            DEFAULT_TOPICS,
-            ParameterDescriptor(
-                description='topics to record (relative names resolve in the namespace); '
-                "'*' records every topic",
-                read_only=True,
-            ),
-        ).value
-        self.flush_period = self.declare_parameter(
-            'flush_period',
-            0.5,
-            ParameterDescriptor(
-                description='wall-clock period of file flushes [s]: the most a crash loses',
-                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)],
-                read_only=True,
-            ),
-        ).value
-        compression = self.declare_parameter(
-            'compression',
-            'zstd',
-            ParameterDescriptor(
-                description='chunk compression: zstd, lz4 or none', read_only=True
-            ),
-        ).value
-        run_parameters = self.declare_parameter(
-            'run_parameters',
-            '',
-            ParameterDescriptor(
-                description="the run's parameters for the robbit metadata record: a YAML/JSON "
-                'file path or text',
-                read_only=True,
-            ),
-        ).value
-        self.discovery_period = self.declare_parameter(
-            'discovery_period',
-            0.2,
-            ParameterDescriptor(
-                description='wall-clock period of topic discovery [s]',
-                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)],
-                read_only=True,
-            ),
-        ).value
-        self.queue_depth = self.declare_parameter(
-            'queue_depth',
-            10000,
-            ParameterDescriptor(
-                description='subscription history depth [messages] (rosbag2 uses 10; 10000 holds '
-                '10 s of a 1 kHz topic while the process is starved of CPU)',
-                integer_range=[IntegerRange(from_value=1, to_value=100000)],
-                read_only=True,
-            ),
-        ).value
-        overwrite = self.declare_parameter(
-            'overwrite',
-            False,
-            ParameterDescriptor(description='replace an existing output file', read_only=True),
-        ).value
-        self.poll_period = self.declare_parameter(
-            'poll_period',
-            0.01,
-            ParameterDescriptor(
-                description='wall-clock period of taking the queued messages [s]; queue_depth '
-                'must hold what a topic brings in that time',
-                floating_point_range=[FloatingPointRange(from_value=0.001, to_value=1.0)],
-                read_only=True,
-            ),
-        ).value
-        fsync = self.declare_parameter(
-            'fsync',
-            False,
-            ParameterDescriptor(
-                description='fsync on every flush (power-loss safety)', read_only=True
-            ),
-        ).value
+        values = robbit_params.declare_all(self, RECORDER_PARAMETERS)
+        output = values['output']
+        topics = values['topics']
+        self.flush_period = values['flush_period']
+        compression = values['compression']
+        run_parameters = values['run_parameters']
+        self.discovery_period = values['discovery_period']
+        self.queue_depth = values['queue_depth']
+        overwrite = values['overwrite']
+        self.poll_period = values['poll_period']
+        fsync = values['fsync']
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
         self.check_overrides()  # before the file exists: a failed start leaves no bag
 
@@ -372,12 +331,12 @@ class Recorder(RobbitNode):
     # -- discovery ----------------------------------------------------------------------------
 
     def subscribe_expected(self) -> None:
-        """Subscribe the DESIGN §4 topics at once, before their publishers appear.
+        """Subscribe the docs/design.md §4 topics at once, before their publishers appear.
 
         Discovery alone (rosbag2's way) misses what a publisher sends in the ~0.2-0.5 s before
-        the recorder notices it; the stack starts publishing at once. The expected QoS is the
-        DESIGN one; discover() replaces a subscription whose type or QoS the real publishers
-        do not match.
+        the recorder notices it; the stack starts publishing at once. The expected QoS is
+        docs/design.md §4's; discover() replaces a subscription whose type or QoS the real
+        publishers do not match.
         """
         for relative, (type_name, reliability, durability) in EXPECTED_TOPICS.items():
             name = self.resolve_topic_name(relative)

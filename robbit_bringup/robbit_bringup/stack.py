@@ -154,7 +154,7 @@ class Monitor:
         )
         from rosgraph_msgs.msg import Clock
 
-        from robbit_control.polled import PolledGroup, never_dispatched, take_all
+        from robbit_common.polled import PolledGroup, never_dispatched, take_all
         from robbit_msgs.msg import BrakeEvent, RobotState
 
         self.context = rclpy.Context()
@@ -171,7 +171,7 @@ class Monitor:
         # The stack only needs the latest clock and state: best effort with a depth of 1, so
         # DDS drops what came in between two polls and this process does not compete with
         # the nodes for the CPU by handling 2000 callbacks a second.
-        # Taken directly each turn (robbit_control.polled), never dispatched one by one.
+        # Taken directly each turn (robbit_common.polled), never dispatched one by one.
         latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         polled = PolledGroup()
         self._clock_sub = self.node.create_subscription(
@@ -377,7 +377,7 @@ def run(args) -> int:
     config = args.config or default_config()
     if not pathlib.Path(config).is_file():
         raise StackError(f'parameter file {config} does not exist')
-    from robbit_control.params import StartupError, check_params_file
+    from robbit_common.params import StartupError, check_params_file
 
     try:
         check_params_file(config)  # before any node starts: one line instead of one per node

@@ -1,8 +1,9 @@
 """Recorder round trip over DDS: a publisher process, the recorder process, independent readers.
 
 The publisher is this file run as a script (`python test_recorder.py publish ...`): it sends
-every robbit_msgs type on its DESIGN §4 topic plus mocap/pose and /clock, each message filled
-with distinct values (robbit_testing.filled_message, seed = index), then reports what it sent.
+every robbit_msgs type on its design.md §4 topic plus mocap/pose and /clock, each message filled
+with distinct values (robbit_common.testing.filled_message, seed = index), then reports what it
+sent.
 Reliable topics use a deep publisher history so "sent" means "delivered" (the count test);
 mocap/pose is best effort like the real stream, so only its QoS and contents are checked.
 The bag is read back by rosbags (AnyReader, no typestore registration) and by mcap_ros2's
@@ -49,7 +50,7 @@ def msg_class(type_name):
 
 def expected_message(type_name, index):
     """The index-th message the publisher sends on a topic of this type."""
-    from robbit_testing import filled_message
+    from robbit_common.testing import filled_message
 
     cls = msg_class(type_name)
     if type_name == 'geometry_msgs/msg/PoseStamped':
@@ -71,7 +72,6 @@ def expected_message(type_name, index):
 
 def publish_main(argv):
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.qos import (
         QoSDurabilityPolicy,
         QoSProfile,
@@ -79,6 +79,8 @@ def publish_main(argv):
         qos_profile_sensor_data,
     )
     from rosgraph_msgs.msg import Clock
+
+    from robbit_common.testing import spin_until_stopped
 
     parser = argparse.ArgumentParser()
     parser.add_argument('--count', type=int, default=100)
@@ -146,13 +148,7 @@ def publish_main(argv):
             print('SENT ' + json.dumps(sent), flush=True)
 
     node.create_timer(args.period, step)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin_until_stopped(node)
 
 
 # -- helpers ----------------------------------------------------------------------------------
@@ -333,7 +329,7 @@ def test_round_trip_counts_and_fields(ros_processes, tmp_path):
 
 @pytest.mark.ros
 def test_kill_9_leaves_a_salvageable_file(ros_processes, tmp_path):
-    from robbit_analysis.bag import BagError, read_bag, salvage_file
+    from robbit_bag.reader import BagError, read_bag, salvage_file
 
     bag = tmp_path / 'killed.mcap'
     flush_period = 0.2
@@ -410,7 +406,7 @@ def test_every_topic_in_system_time(ros_processes, tmp_path):
 
 @pytest.mark.ros
 def test_publisher_qos_other_than_design_is_followed(ros_processes, test_node, tmp_path):
-    """brake/command offered best effort (DESIGN: reliable): the recorder resubscribes."""
+    """brake/command offered best effort (design.md §4: reliable): the recorder resubscribes."""
     from rclpy.qos import qos_profile_sensor_data
     from rosbags.highlevel import AnyReader
     import yaml

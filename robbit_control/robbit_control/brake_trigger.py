@@ -8,7 +8,7 @@ carries the stamp of the encoder sample that caused it, so a trace can follow a 
 the graph.
 
 The setpoint goes out when it changes and otherwise every ``setpoint_heartbeat`` s of sim time
-(:mod:`robbit_control.heartbeat`), so motor_driver's watchdog sees a live stream at a fraction of
+(:mod:`robbit_common.heartbeat`), so motor_driver's watchdog sees a live stream at a fraction of
 the encoder rate; ``setpoint_heartbeat: 0`` answers every sample (lockstep pacing needs that).
 
 Safety: when no encoder sample came for ``encoder_timeout`` (sim time), the torque goes to
@@ -29,8 +29,12 @@ from rclpy.qos import (
 )
 from std_srvs.srv import SetBool
 
+from robbit_common.heartbeat import ChangeOrHeartbeat
+from robbit_common.params import RobbitNode, check_choices, declare, pending
+from robbit_common.polled import SAMPLE_READER_QOS
+from robbit_common.published import CountedPublishers
+from robbit_control.brake_logic import BrakeLogic
 from robbit_control.driver_main import run_driver, safe_steps
-from robbit_control.heartbeat import ChangeOrHeartbeat
 from robbit_control.links import (
     PULSE_MAX_US,
     PULSE_MIN_US,
@@ -41,9 +45,6 @@ from robbit_control.links import (
 )
 from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
 from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
-from robbit_control.params import RobbitNode, check_choices, declare, pending
-from robbit_control.polled import SAMPLE_READER_QOS
-from robbit_control.published import CountedPublishers
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
 STALE_BRAKE_STATES = ('release', 'engage')
@@ -80,11 +81,9 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         super().__init__(NODE_NAME)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self._declare_parameters()
-        self.cycle = MsiCycle(self._msi_params(), n=1)
-        self.enabled = bool(self.get_parameter('enabled').value)
-        self._brake = False  # last brake level sent
-        self._last_sample = None  # node-clock time of the last encoder sample [s]
-        self._stale = False
+        self.logic = BrakeLogic(
+            MsiCycle(self._msi_params(), n=1), bool(self.get_parameter('enabled').value)
+        )
         self._setpoint = MotorCommand()
         self._brake_msg = BrakeCommand()
         self._setpoint_due = ChangeOrHeartbeat(self.get_parameter('setpoint_heartbeat').value)
@@ -107,13 +106,13 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         # Staleness in sim time: a node-clock timer (DDS deadlines count wall time).
         self.create_timer(max(0.001, value('encoder_timeout').value / 4.0), self._check_encoder)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        p = self.cycle.params
+        p = self.logic.cycle.params
         self.get_logger().info(
             f'T {float(p.torque):g} N*m (flywheel), impulse limit {float(p.impulse_limit):g} '
             f'N*m*s (at {float(p.trigger_speed):.2f} rad/s), hold {p.hold_time:g} s, release '
             f'after {p.release_delay:g} s, servo {value("servo_link").value} '
             f'{value("servo_engage_us").value}/{value("servo_release_us").value} us, '
-            f'{"enabled" if self.enabled else "disabled"}'
+            f'{"enabled" if self.logic.enabled else "disabled"}'
         )
 
     # ------------------------------------------------------------------ parameters
@@ -298,10 +297,10 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
     def _apply_parameters(self, params) -> None:
         names = {param.name for param in params}
         for param in params:
-            if param.name == 'enabled' and bool(param.value) != self.enabled:
+            if param.name == 'enabled' and bool(param.value) != self.logic.enabled:
                 self._set_enabled(bool(param.value), 'parameter enabled')
         if names & CYCLE_PARAMETERS:
-            self.cycle.params = self._msi_params()
+            self.logic.cycle.params = self._msi_params()
         if 'setpoint_heartbeat' in names:
             self._setpoint_due.heartbeat = self.get_parameter('setpoint_heartbeat').value
         if names & {'servo_engage_us', 'servo_release_us'}:
@@ -321,7 +320,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         msg.header.stamp = stamp
         msg.engage = engage
         self.brake_pub.publish(msg)
-        self._brake = engage
+        self.logic.brake = engage
 
     def _set_torque(self, torque: float, stamp) -> None:
         """Publish the setpoint now (and count it as sent)."""
@@ -346,28 +345,20 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         if t == 0.0:  # an unstamped source: fall back to the arrival time
             t = now
             stamp = self.get_clock().now().to_msg()
-        self._last_sample = now
-        if self._stale:
-            self._stale = False
-            self.cycle.reset(keep_hops=True)
+        step = self.logic.on_sample(now, t, msg.velocity)
+        if step.restarted:
             self.get_logger().info('encoder samples are back: cycle restarts (charging)')
-        if not self.enabled:
-            if self._brake:
-                self._set_brake(False, stamp)
-            self._offer_torque(0.0, stamp, t)
-            return
-        out = self.cycle.update(t, msg.velocity)
-        brake = bool(out.brake[0])
-        if brake != self._brake:
-            self._set_brake(brake, stamp)
-        self._offer_torque(float(out.torque[0]), stamp, t)
-        if out.triggered[0]:
+        if step.brake is not None:
+            self._set_brake(step.brake, stamp)
+        self._offer_torque(step.torque, stamp, t)
+        out = step.out
+        if out is not None and out.triggered[0]:
             event = BrakeEvent()
             event.header.stamp = stamp
             event.hop = int(out.hop[0])
             event.relative_speed = msg.velocity
             event.impulse = float(out.impulse[0])
-            event.torque = float(self.cycle.torque[0])
+            event.torque = float(self.logic.cycle.torque[0])
             event.stance_time = float(out.stance_time[0])
             self.event_pub.publish(event)
             self.get_logger().info(
@@ -377,45 +368,41 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             )
 
     def _check_encoder(self) -> None:
-        if self._last_sample is None:
-            return
-        now = self._now()
-        if now - self._last_sample <= self.get_parameter('encoder_timeout').value:
+        stale_brake = self.get_parameter('stale_brake').value
+        step = self.logic.check(
+            self._now(), self.get_parameter('encoder_timeout').value, stale_brake == 'engage'
+        )
+        if step is None:
             return
         stamp = self.get_clock().now().to_msg()
-        if not self._stale:
-            self._stale = True
+        if step.newly_stale:
             self.get_logger().error(
-                f'encoder stale: no sample for {now - self._last_sample:.3f} s; torque 0, '
-                f'brake {self.get_parameter("stale_brake").value}'
+                f'encoder stale: no sample for {step.elapsed:.3f} s; torque 0, brake {stale_brake}'
             )
-        safe_brake = self.get_parameter('stale_brake').value == 'engage'
-        if self._brake != safe_brake:
-            self._set_brake(safe_brake, stamp)
+        if step.brake is not None:
+            self._set_brake(step.brake, stamp)
         self._set_torque(0.0, stamp)
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response):
         response.message = self._set_enabled(bool(request.data), '~/enable')
         response.success = True
         # the parameter follows, so `ros2 param get ... enabled` tells the truth
-        self.set_parameters([Parameter('enabled', value=self.enabled)])
+        self.set_parameters([Parameter('enabled', value=self.logic.enabled)])
         return response
 
     def _set_enabled(self, enabled: bool, source: str) -> str:
         """Start (a fresh stance) or stop (torque 0, brake released) the cycle; logs and
         returns what happened, with the sim time and who asked."""
         now = self._now()
-        if enabled == self.enabled:
+        changed, brake = self.logic.set_enabled(enabled)
+        if not changed:
             message = f'cycle already {"enabled" if enabled else "disabled"} ({source})'
         elif enabled:
-            self.cycle.reset(keep_hops=True)
-            self.enabled = True
             message = f'cycle enabled by {source} at t={now:.3f} s: a fresh stance'
         else:
-            self.enabled = False
             stamp = self.get_clock().now().to_msg()
-            if self._brake:
-                self._set_brake(False, stamp)
+            if brake is not None:
+                self._set_brake(brake, stamp)
             self._set_torque(0.0, stamp)
             message = f'cycle disabled by {source} at t={now:.3f} s: torque 0, brake released'
         self.get_logger().info(message)
@@ -427,7 +414,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         safe_steps(
             self,
             lambda: self._set_torque(0.0, stamp),
-            lambda: self._brake and self._set_brake(False, stamp),
+            lambda: self.logic.brake and self._set_brake(False, stamp),
             lambda: self.torque_pub.wait_for_all_acked(Duration(seconds=0.3)),
             self.servo.close,
         )

@@ -15,8 +15,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
-from robbit_control import params
-from robbit_control.params import STARTUP_ERRORS, make_executor, startup_failed
+from robbit_common import params
+from robbit_common.params import STARTUP_ERRORS, make_executor, startup_failed
 
 
 def safe_steps(node, *steps) -> None:

@@ -23,8 +23,8 @@ import time
 
 from rclpy.node import Node
 
+from robbit_common.params import declare
 from robbit_control.epos2 import FRAMING_V1, FRAMING_V2, Epos2Client, Epos2Device, Epos2Error
-from robbit_control.params import declare
 from robbit_control.seams import MotorFeedback
 from robbit_control.serial_port import prefer_io_threads
 

@@ -8,7 +8,7 @@ SI flywheel side, relative to the body, stamped with the sample's stamp) and, at
 watchdog) are in the ROS-free :mod:`robbit_control.motor`.
 
 The current goes to the transport when it changes and otherwise every ``command_heartbeat`` s
-of sim time (:mod:`robbit_control.heartbeat`); ``command_heartbeat: 0`` forwards every
+of sim time (:mod:`robbit_common.heartbeat`); ``command_heartbeat: 0`` forwards every
 setpoint (lockstep pacing: the sim waits for a command answering each sample).
 """
 
@@ -17,8 +17,10 @@ from __future__ import annotations
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
+from robbit_common.heartbeat import ChangeOrHeartbeat
+from robbit_common.params import RobbitNode, check_choices, declare, pending
+from robbit_common.published import CountedPublishers
 from robbit_control.driver_main import run_driver, safe_steps
-from robbit_control.heartbeat import ChangeOrHeartbeat
 from robbit_control.links import unused_parameters
 from robbit_control.motor import (
     TORQUE_REFERENCES,
@@ -27,8 +29,6 @@ from robbit_control.motor import (
     MotorModel,
     flywheel_torque,
 )
-from robbit_control.params import RobbitNode, check_choices, declare, pending
-from robbit_control.published import CountedPublishers
 from robbit_control.transports import (
     MOTOR_TRANSPORT_PARAMETERS,
     MOTOR_TRANSPORTS,

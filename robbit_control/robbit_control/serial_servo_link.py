@@ -18,7 +18,7 @@ import threading
 
 from rclpy.node import Node
 
-from robbit_control.params import declare
+from robbit_common.params import declare
 from robbit_control.serial_port import prefer_io_threads
 from robbit_control.servo_client import ServoClient, ServoLinkError, ServoNackError
 from robbit_protocols.servo_line import checked_pulse_widths

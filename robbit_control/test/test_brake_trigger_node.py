@@ -22,7 +22,7 @@ from rclpy.qos import (
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
-from robbit_control.polled import SAMPLE_READER_QOS
+from robbit_common.polled import SAMPLE_READER_QOS
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, HwServoCommand, MotorCommand
 
 pytestmark = pytest.mark.ros

@@ -23,8 +23,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from robbit_control import params as robbit_params
-from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
+from robbit_common import params as robbit_params
+from robbit_common.params import STARTUP_ERRORS, RobbitNode, startup_failed
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand
 from robbit_sim.emulators import arduino_emulator, epos2_emulator
 

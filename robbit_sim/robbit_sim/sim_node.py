@@ -51,17 +51,16 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from robbit_control import params as robbit_params
-from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
-from robbit_control.polled import MessageWait, PolledGroup
-from robbit_control.published import CountedPublishers
+from robbit_common import params as robbit_params
+from robbit_common.params import STARTUP_ERRORS, RobbitNode, declare_all, startup_failed
+from robbit_common.polled import MessageWait, PolledGroup
+from robbit_common.published import CountedPublishers
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand, RobotState
 
 from .hardware import NS_PER_S, PeriodState, SimulatedHardware, build_hardware  # noqa: F401
 from .sim_params import (
     SIM_SPECS,
     check_sim_values,
-    declare_all,
     defaults,
 )
 

@@ -1,8 +1,9 @@
 """Parameter tables of `sim_node` and `mocap_node`: name, default, unit, range, description.
 
-ROS-free tables (so tests and docs can read them without a node) plus `declare_all`, which
-turns a table into ROS 2 parameter declarations with ParameterDescriptor description (with
-the unit), FloatingPointRange/IntegerRange bounds and read_only. The YAML files in
+ROS-free tables of `robbit_common.param_spec.ParamSpec` (so tests and docs can read them
+without a node); the nodes declare them with `robbit_common.params.declare_all`
+(ParameterDescriptor description with the unit, FloatingPointRange/IntegerRange bounds and
+read_only). The YAML files in
 robbit_sim/config/ list the same parameters with the same defaults (a test checks it).
 
 Physics defaults come from `RobotParams` (paper Table I), device defaults from the
@@ -11,36 +12,15 @@ Physics defaults come from `RobotParams` (paper Table I), device defaults from t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import inspect
+
+from robbit_common.param_spec import ParamSpec, defaults  # noqa: F401  (re-exported)
 
 from .devices import Epos2Model, ServoModel
 from .physics import BRAKE_MODELS, MASS_MODELS, RobotParams
 
 PACING_MODES = ('realtime', 'max', 'lockstep')
 MOCAP_BACKENDS = ('sim', 'csv')
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One parameter. `low`/`high` give the inclusive range (None: no range)."""
-
-    name: str
-    default: object
-    unit: str
-    description: str
-    low: float | int | None = None
-    high: float | int | None = None
-    read_only: bool = False
-    choices: tuple[str, ...] = ()
-
-    def describe(self) -> str:
-        text = self.description
-        if self.unit:
-            text += f' [{self.unit}]'
-        if self.choices:
-            text += f' (one of: {", ".join(self.choices)})'
-        return text
 
 
 def _ctor_default(cls, name):
@@ -561,35 +541,3 @@ def check_sim_values(values: dict) -> str:
     except (ValueError, TypeError, KeyError) as error:
         return str(error)
     return ''
-
-
-def defaults(specs) -> dict:
-    return {s.name: s.default for s in specs}
-
-
-def declare_all(node, specs) -> dict:
-    """Declare every spec on an rclpy node (descriptor, range, read_only); returns the values."""
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-
-    declared = []
-    for spec in specs:
-        descriptor = ParameterDescriptor(description=spec.describe(), read_only=spec.read_only)
-        if spec.low is not None and isinstance(spec.default, float):
-            descriptor.floating_point_range = [
-                FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)
-            ]
-        elif (
-            spec.low is not None
-            and isinstance(spec.default, int)
-            and not isinstance(spec.default, bool)
-        ):
-            descriptor.integer_range = [
-                IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)
-            ]
-        if spec.choices:
-            descriptor.additional_constraints = 'one of: ' + ', '.join(
-                repr(c) for c in spec.choices
-            )
-        declared.append((spec.name, spec.default, descriptor))
-    params = node.declare_parameters('', declared)
-    return {p.name: p.value for p in params}

@@ -1,4 +1,4 @@
-"""SimulatedMocap (the mocap_node sim backend without ROS): sampling, noise, latency, dropouts."""
+"""SimulatedMocap (robbit_sim.mocap, ROS-free): sampling, noise, latency, dropouts."""
 
 import itertools
 import math
@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
+from robbit_sim.mocap import SimulatedMocap
 from robbit_sim.mocap_frames import pose_to_planar
-from robbit_sim.mocap_node import SimulatedMocap
 
 MS = 1_000_000
 

@@ -13,8 +13,8 @@ Research hardware_protocols.md §1.13.  Three layers, the first two pure:
 * :class:`Epos2Emulator` - the core on a pseudo-terminal in a thread (``port`` is the slave
   path), plus ``disconnect`` / ``reconnect``.
 
-Framing and CRC are the driver's own code (``robbit_control.epos2``), so driver and emulator
-cannot drift apart silently; the §1.6 test frames check both against the research.
+Framing and CRC are the driver's own code (``robbit_protocols.epos2``), so driver and emulator
+cannot drift apart silently; the test frames (``robbit_protocols.epos2.vectors``) check both.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ _MODES = {1, 3, 6, 7, -1, -2, -3, -5, -6}
 _INITIAL_VALUES = {
     od.CONTINUOUS_CURRENT_LIMIT: 5000,  # [U] EPOS2 24/5 rating
     od.OUTPUT_CURRENT_LIMIT: 10000,  # [U]
-    od.POLE_PAIR_NUMBER: 7,  # EC 60 flat (research §2)
+    od.POLE_PAIR_NUMBER: 7,  # EC 60 flat (docs/hardware.md)
     od.MAX_SPEED_CURRENT_MODE: 5000,  # [U]
     od.MOTOR_TYPE: 10,  # EC sinusoidal [U]
     od.SENSOR_TYPE: 1,  # [U]
@@ -262,7 +262,7 @@ class Epos2CoreStats:
 class Epos2Core:
     """The device side of the serial link, pure: see the module docstring.
 
-    ``processing_delay`` [s] between the end ack and the answer (research: 0.5 ms [U]);
+    ``processing_delay`` [s] between the end ack and the answer (0.5 ms [U], docs/hardware.md);
     ``frame_timeout`` drops a partial host frame (0x2005, 500 ms on an EPOS2); ``ack_timeout``
     bounds the wait for the host's 'O'; ``unknown_opcode`` 'nack' answers 'F' at once,
     'error' takes the frame and answers abort code 0x0F00FFBF (the real EPOS2 is [U]).

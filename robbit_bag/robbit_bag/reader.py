@@ -6,7 +6,7 @@ so no ROS install or typestore is needed.
 - ``read_bag(path, topics=None)`` reads a finished bag (footer, summary, indexes) in log-time
   order and raises ``BagError`` with a hint for a truncated one (a recorder killed mid-run).
 - ``read_bag(path, salvage=True)`` reads every complete record of a truncated file with the
-  non-seeking stream reader (research/rosbag2_mcap.md §5) and says how much was lost.
+  non-seeking stream reader and says how much was lost (docs/analysis.md).
 - ``salvage_file(src, dst)`` rewrites a truncated file as a valid, indexed MCAP (like
   ``mcap recover``), readable by rosbags and ``ros2 bag``.
 

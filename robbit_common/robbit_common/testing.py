@@ -1,5 +1,6 @@
 """Helpers for tests that run real ROS 2 processes over DDS.
 
+- `claim_domain_id(first, last)`: a ROS domain of this run's own (a lock file per id).
 - `resolve_executable(pkg, exe)`: the file `ros2 run PKG EXE` would start (ament index prefix
   + lib/PKG/EXE), so tests start nodes exactly the way users do.
 - `RosProcess`: one node process with its output captured; stopped with SIGINT (then SIGKILL)
@@ -10,13 +11,36 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
 import pathlib
+import random
 import signal
 import subprocess
 import time
 
 from ament_index_python.packages import get_package_prefix
+
+
+def claim_domain_id(first: int = 1, last: int = 100):
+    """Claim a free ROS_DOMAIN_ID in first..last and set it in os.environ.
+
+    Each id has an exclusive lock file, so two test runs or benches on one machine never see
+    each other's topics.  Returns the lock: keep it open while the domain is in use.  Test runs
+    take 1..100, benches 101..200 (Fast DDS: ids up to 232; well inside the port map).
+    """
+    ids = list(range(first, last + 1))
+    random.shuffle(ids)
+    for domain in ids:
+        handle = open(f'/tmp/robbit-ros-domain-{domain}.lock', 'w')  # noqa: SIM115 - held
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
+        return handle
+    raise RuntimeError(f'no free ROS_DOMAIN_ID in {first}..{last}: too many concurrent runs')
 
 
 def resolve_executable(package: str, executable: str) -> pathlib.Path:
@@ -123,6 +147,20 @@ class TestNode:
         self.executor.shutdown()
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
+
+
+def spin_until_stopped(node) -> None:
+    """Spin a helper process's node until Ctrl-C / SIGINT, then destroy it and shut down."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
 
 
 ROBBIT_MESSAGE_TYPES = (

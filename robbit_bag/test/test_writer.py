@@ -1,4 +1,4 @@
-"""mcap_writer without ROS processes: schema text, type hashes, QoS YAML, rosbag2 metadata.
+"""robbit_bag.writer without ROS processes: schema text, type hashes, QoS YAML, rosbag2 metadata.
 
 The independent references are rosbags (its MSG parser and RIHS01 hash of the embedded text,
 its rosbag2 directory reader with metadata.yaml) and mcap_ros2's decoder.
@@ -9,7 +9,7 @@ import pathlib
 import pytest
 import yaml
 
-from robbit_bringup.mcap_writer import (
+from robbit_bag.writer import (
     SEPARATOR,
     McapBagWriter,
     adapt_qos_to_offers,
@@ -22,9 +22,9 @@ from robbit_bringup.mcap_writer import (
     qos_profiles_yaml,
     type_hash,
 )
-from robbit_testing import ROBBIT_MESSAGE_TYPES
+from robbit_common.testing import ROBBIT_MESSAGE_TYPES
 
-ROBBIT_TYPES = list(ROBBIT_MESSAGE_TYPES)  # every robbit_msgs type (tests/robbit_testing)
+ROBBIT_TYPES = list(ROBBIT_MESSAGE_TYPES)  # every robbit_msgs type (robbit_common.testing)
 
 
 def test_pose_stamped_schema_is_rosbag2s_layout():
@@ -38,7 +38,7 @@ def test_pose_stamped_schema_is_rosbag2s_layout():
         'MSG: std_msgs/Header',
         'MSG: builtin_interfaces/Time',
     ]
-    assert len(text.encode()) == 1690  # the size rosbag2's algorithm gives (research §1.2)
+    assert len(text.encode()) == 1690  # the size rosbag2's algorithm gives (docs/hardware.md)
     from ament_index_python.packages import get_package_share_directory
 
     root = pathlib.Path(get_package_share_directory('geometry_msgs'), 'msg', 'PoseStamped.msg')

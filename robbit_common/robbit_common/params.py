@@ -1,7 +1,7 @@
 """Parameter declaration with descriptors (unit in the description, ranges, read-only), and
 the start-up checks every Robbit node shares.
 
-Both robbit_control nodes declare their parameters through :func:`declare` so every parameter
+Every Robbit node declares its parameters through :func:`declare` so every parameter
 carries its contract; cross-parameter checks stay in each node's set-parameters callback,
 registered before the declarations so that YAML values are checked too.
 
@@ -293,19 +293,51 @@ def declare(
     """
     if choices:
         description = f'{description} (one of: {", ".join(choices)})'
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    if low is not None or high is not None:
-        if isinstance(default, float):
-            descriptor.floating_point_range = [
-                FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)
-            ]
-        elif isinstance(default, int) and not isinstance(default, bool):
-            descriptor.integer_range = [
-                IntegerRange(from_value=int(low), to_value=int(high), step=1)
-            ]
-        else:
-            raise TypeError(f'{name}: a range needs a float or int default')
-    return node.declare_parameter(name, default, descriptor).value
+    if (low is not None or high is not None) and not _is_number(default):
+        raise TypeError(f'{name}: a range needs a float or int default')
+    return node.declare_parameter(
+        name, default, descriptor(default, description, low, high, read_only)
+    ).value
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def descriptor(default, description: str, low=None, high=None, read_only=False, constraints=''):
+    """ParameterDescriptor with the range as FloatingPointRange (float default) or
+    IntegerRange (int default), the one way every Robbit parameter is described."""
+    result = ParameterDescriptor(description=description, read_only=read_only)
+    if low is not None and isinstance(default, float):
+        result.floating_point_range = [
+            FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)
+        ]
+    elif low is not None and _is_number(default):
+        result.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+    if constraints:
+        result.additional_constraints = constraints
+    return result
+
+
+def declare_all(node: Node, specs) -> dict:
+    """Declare a table of :class:`~robbit_common.param_spec.ParamSpec` (description with the
+    unit, range, read_only, choices as additional constraints); returns name -> value."""
+    declared = [
+        (
+            spec.name,
+            spec.default,
+            descriptor(
+                spec.default,
+                spec.describe(),
+                spec.low,
+                spec.high,
+                spec.read_only,
+                'one of: ' + ', '.join(repr(c) for c in spec.choices) if spec.choices else '',
+            ),
+        )
+        for spec in specs
+    ]
+    return {p.name: p.value for p in node.declare_parameters('', declared)}
 
 
 def check_choices(params, choices: dict[str, tuple[str, ...]]) -> SetParametersResult:

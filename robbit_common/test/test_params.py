@@ -1,4 +1,4 @@
-"""Start-up rules of every Robbit node (robbit_control.params), in this process over real rcl.
+"""Start-up rules of every Robbit node (robbit_common.params), in this process over real rcl.
 
 Each test parses a real command line with rcl (``rclpy.init(args=...)`` on a context of its
 own) and builds a :class:`RobbitNode` on it, the way a node's main() does; the node processes
@@ -9,31 +9,11 @@ from __future__ import annotations
 
 import pytest
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-import rclpy
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 
-from robbit_control import params
-from robbit_control.links import SERVO_LINK_PARAMETERS
-from robbit_control.params import RobbitNode, StartupError
-from robbit_control.transports import MOTOR_TRANSPORT_PARAMETERS
-
-
-@pytest.fixture
-def make_node():
-    made = []
-
-    def make(*ros_args, name='probe'):
-        context = rclpy.Context()
-        rclpy.init(args=['probe', '--ros-args', *ros_args], context=context)
-        node = RobbitNode(name, context=context)
-        made.append((node, context))
-        return node
-
-    yield make
-    for node, context in made:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
+from robbit_common import params
+from robbit_common.params import StartupError
 
 
 def declare_torque(node):
@@ -81,13 +61,6 @@ def test_unknown_parameter_names_the_node_and_the_parameter(make_node):
     text = str(error.value)
     assert text.startswith('brake_trigger: unknown parameters ')
     assert "'nosuchparam'" in text and "'torqe' (did you mean 'torque'?)" in text
-
-
-def test_known_but_unused_parameters_pass(make_node):
-    node = make_node('-p', 'servo_port:=/dev/ttyACM1', '-p', 'torque:=0.1')
-    declare_torque(node)
-    node.accept_unused_parameters(SERVO_LINK_PARAMETERS['serial'])
-    node.check_overrides()
 
 
 def test_unknown_parameter_from_a_params_file(make_node, tmp_path):
@@ -158,20 +131,3 @@ def test_startup_failed_is_one_fatal_line_and_exit(capfd):
     lines = [line for line in capfd.readouterr().err.splitlines() if line.strip()]
     assert len(lines) == 1 and '[FATAL]' in lines[0]
     assert 'brake_trigger: parameter torque = -5.0 refused: out of range 0..5' in lines[0]
-
-
-@pytest.mark.parametrize('kind', ['epos2', 'serial'])
-def test_transport_parameter_tables_match_their_declarations(make_node, kind):
-    """The names motor_driver/brake_trigger pass unused are exactly what a transport declares."""
-    node = make_node()
-    before = set(node._parameters)
-    if kind == 'epos2':
-        from robbit_control.epos2_transport import declare_parameters
-
-        table = MOTOR_TRANSPORT_PARAMETERS
-    else:
-        from robbit_control.serial_servo_link import declare_parameters
-
-        table = SERVO_LINK_PARAMETERS
-    declare_parameters(node)
-    assert set(node._parameters) - before == set(table[kind])

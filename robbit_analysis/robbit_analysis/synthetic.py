@@ -1,14 +1,16 @@
 """Bags built from a known trajectory and known brake events (the analysis tests' input).
 
 `write_run_bag` serializes real robbit_msgs / geometry_msgs messages with rclpy and writes them
-with the recorder's own writer (robbit_bringup.mcap_writer), so the analysis reads exactly
+with the recorder's own writer (robbit_bag.writer), so the analysis reads exactly
 what the recorder would produce. Trajectory, at `rate` Hz from t = 0 to `duration`:
 
     x(t) = speed·t + amplitude·sin(2π t)       (whole 1 s periods cancel over a 10 s window)
     φ(t) = 0.3 sin(2π t / 0.25),  y = R − a cos φ (+ 0.02 in flight)
     in_contact = false for `flight` seconds after every brake
 
-Other test files import this module by path (load_factory()).
+Installed (ROS-free at import; rclpy only when a bag is written), so that the analysis tests,
+the benches and other packages' tests share one factory: ``from robbit_analysis import
+synthetic``.
 """
 
 import math
@@ -18,15 +20,6 @@ import numpy as np
 
 R, A = 0.2, 0.1
 NS = 1_000_000_000
-
-
-def load_factory():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location('test_bag_factory', __file__)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def periodic_brakes(first=0.5, strides=(0.25,), duration=20.0):
@@ -67,7 +60,7 @@ def write_run_bag(
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock
 
-    from robbit_bringup.mcap_writer import McapBagWriter, qos_dict
+    from robbit_bag.writer import McapBagWriter, qos_dict
     from robbit_msgs.msg import BrakeEvent, MotorState, RobotState
 
     path = pathlib.Path(path)
@@ -140,16 +133,3 @@ def write_run_bag(
     if close:
         writer.close()
     return writer
-
-
-def test_factory_bag_reads_back(tmp_path):
-    from robbit_analysis.bag import read_bag
-
-    brakes = periodic_brakes(duration=2.0)
-    write_run_bag(tmp_path / 'b.mcap', brake_times=brakes, duration=2.0, mocap=True)
-    run = read_bag(tmp_path / 'b.mcap')
-    assert run.count('sim/state') == 1001
-    assert run.count('mocap/pose') == 501
-    assert run.count('brake/events') == len(brakes)
-    assert np.allclose(run.topic('brake/events').t, brakes, atol=1e-9)
-    assert run.topic('/robbit/sim/state') is run.topic('sim/state')

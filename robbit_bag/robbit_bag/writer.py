@@ -1,7 +1,9 @@
 """Write rosbag2-compatible MCAP files from serialized (CDR) ROS 2 messages, without rosbag2.
 
-ROS-free core of the recorder node (recorder.py). It copies the conventions of rosbag2's
-MCAP storage plugin in Jazzy (research/rosbag2_mcap.md §1, §7):
+ROS-free core of the recorder node (robbit_bringup/recorder.py); its reader is
+``robbit_bag.reader`` (the two sides of one storage format, as rosbag2_storage_mcap holds both).
+It copies the conventions of rosbag2's MCAP storage plugin in Jazzy (docs/analysis.md, "The
+file"):
 
 - header profile ``ros2``;
 - one Schema per message type, ``encoding = 'ros2msg'``, data = the root ``.msg`` text then
@@ -15,7 +17,7 @@ MCAP storage plugin in Jazzy (research/rosbag2_mcap.md §1, §7):
   (``serialized_metadata``, BagMetadata version 9) so ``ros2 bag info`` sees the bag.
 
 Crash safety: ``flush()`` closes the open chunk and writes it out (mcap >= 1.6), so a killed
-process loses at most what arrived since the last flush (research §5).
+process loses at most what arrived since the last flush (docs/analysis.md).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 import yaml
 
 SEPARATOR = '=' * 80
-# rosbag2's primitive list (local_message_definition_source.cpp) plus wstring (research §1.2).
+# rosbag2's primitive list (local_message_definition_source.cpp) plus wstring (docs/hardware.md).
 PRIMITIVE_TYPES = frozenset(
     (
         'bool',

@@ -5,7 +5,7 @@ The recorder logs what it wrote per topic; every node of the stack logs what it 
 /robbit/hw/motor/feedback 10030, ...`), so a bag can be checked against its publishers
 (tests/test_recording.py) and the stack can say how many samples reached each node (its run
 summary). A mixin for rclpy nodes: `class SimNode(CountedPublishers, Node)`. A node that takes
-messages itself (robbit_control.polled) counts them with `count_received`.
+messages itself (robbit_common.polled) counts them with `count_received`.
 """
 
 from __future__ import annotations

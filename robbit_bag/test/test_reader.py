@@ -1,15 +1,15 @@
-"""bag.py: typed reading, topic lookup, and salvage of truncated files (ROS-free part)."""
+"""robbit_bag.reader: typed reading, topic lookup, salvage of truncated files (ROS-free part)."""
 
 import shutil
 
 import numpy as np
 import pytest
 
-from robbit_analysis.bag import BagError, read_bag, salvage_file
+from robbit_bag.reader import BagError, read_bag, salvage_file
 
 
 def _writer(path, **kwargs):
-    from robbit_bringup.mcap_writer import McapBagWriter, qos_dict
+    from robbit_bag.writer import McapBagWriter, qos_dict
 
     writer = McapBagWriter(path, **kwargs)
     writer.add_topic(
@@ -115,9 +115,9 @@ def test_fixed_layout_fast_path_equals_the_decoder(tmp_path, type_name):
     """Fields read with numpy at computed CDR offsets equal mcap_ros2's decoded values."""
     from rclpy.serialization import serialize_message
 
-    from robbit_bringup.mcap_writer import McapBagWriter
+    from robbit_bag.writer import McapBagWriter
+    from robbit_common.testing import filled_message
     import robbit_msgs.msg
-    from robbit_testing import filled_message
 
     cls = getattr(robbit_msgs.msg, type_name)
     writer = McapBagWriter(tmp_path / 'f.mcap')
@@ -142,7 +142,7 @@ def test_fixed_layout_fast_path_equals_the_decoder(tmp_path, type_name):
 def test_two_strings_fall_back_to_the_decoder(tmp_path):
     from rclpy.serialization import serialize_message
 
-    from robbit_bringup.mcap_writer import McapBagWriter
+    from robbit_bag.writer import McapBagWriter
     from robbit_msgs.msg import MotorState
 
     writer = McapBagWriter(tmp_path / 'm.mcap')
