@@ -5,7 +5,7 @@ ReadObject/WriteObject transactions.  Prints cycles/s and per-transaction latenc
 
 A pty does not throttle to the baud rate, so the raw figure is an upper bound set by the
 kernel and Python.  The ``--paced`` run makes the emulator pace its own transmissions at
-115200 8N1 (half of the wire time); the theoretical figure from the byte counts of research
+115200 8N1 (half of the wire time); the theoretical figure from the byte counts of docs/hardware.md
 §1.11 (24 bytes per V1 transaction, 10 bits per byte) is printed alongside.
 
     PYTHONPATH=robbit_control:robbit_sim python bench/bench_serial.py [--seconds 3]
@@ -21,7 +21,7 @@ from robbit_control.epos2 import Epos2Client, Epos2Device
 from robbit_sim.emulators.epos2_emulator import Epos2Emulator
 
 BAUD = 115200
-V1_BYTES = 24  # per ReadObject / WriteObject, both directions, research §1.11
+V1_BYTES = 24  # per ReadObject / WriteObject, both directions, docs/hardware.md
 V2_BYTES = 24  # read: 10 + 14, write: 14 + 10 (no handshake)
 PER_CYCLE = 5
 

@@ -2,7 +2,7 @@
 
     robbit-fixed-points --angle -1.4:-0.1:150 --energy 0.05:1.5:150 --out DIR
 
-Writes DIR/fixed_points.csv (DESIGN.md section 6 columns first: takeoff_angle,
+Writes DIR/fixed_points.csv (docs/design.md §6 columns first: takeoff_angle,
 takeoff_energy, torque, impulse_limit, eig_max_abs, status; then orbit, phi_dot, residual,
 eig_step_change, speed, impulse_per_distance, period, flight_fraction) and the maps
 DIR/fp_torque.png (paper Fig 4a), DIR/fp_impulse.png (Fig 4b) and DIR/fp_stability.png

@@ -1,4 +1,4 @@
-"""Gait metrics of a Robbit run (DESIGN.md §5), shared by the offline analysis and the online node.
+"""Gait metrics of a Robbit run (docs/analysis.md), shared by the offline analysis and the node.
 
 ROS-free. Inputs are arrays: the CoM trajectory (times [s], x [m], height y [m], body angle
 φ [rad]) and the brake events (times [s], impulses dζ [N·m·s]); optionally contact flags.
@@ -190,7 +190,7 @@ def compute_gait_figures(
     cube: CubeParams | None = None,
     source: str = '',
 ) -> GaitFigures:
-    """All figures of DESIGN §5 for one run (times [s], x [m], impulses [N·m·s])."""
+    """All figures of docs/analysis.md for one run (times [s], x [m], impulses [N·m·s])."""
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     brake_t = np.asarray(brake_t, dtype=float)
@@ -296,7 +296,7 @@ def flight_fraction(
 
 
 def planar_from_pose(px, pz, qy, qw):
-    """DESIGN §4 mocap map inverted: x = position.x, y = position.z, φ = −(rotation about y)."""
+    """design.md §4 mocap map inverted: x = position.x, y = position.z, φ = −(rotation about y)."""
     phi = -2.0 * np.arctan2(np.asarray(qy, dtype=float), np.asarray(qw, dtype=float))
     phi = (phi + np.pi) % (2 * np.pi) - np.pi
     return np.asarray(px, dtype=float), np.asarray(pz, dtype=float), phi

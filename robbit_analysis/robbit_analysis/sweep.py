@@ -3,8 +3,8 @@
 Every control beta = (T, dzeta_lim) drives one robot of a robbit_sim `Simulator` batch with the
 stack's own control cycle, robbit_control.msi.MsiCycle (the brake_trigger node runs the same
 class with n = 1), under ideal sensing: the cycle sees the exact relative flywheel speed at
-every physics step. After `duration` seconds the last `window` seconds give (DESIGN.md
-section 5): speed = dx/dt of the CoM, impulse_per_distance = sum of brake dzeta / dx,
+every physics step. After `duration` seconds the last `window` seconds give (docs/analysis.md,
+"Definitions"): speed = dx/dt of the CoM, impulse_per_distance = sum of brake dzeta / dx,
 hop_frequency = brakes per second, period = mean brake-to-brake stride, gait = period-1 /
 period-2 / irregular from the last strides (2 % tolerance), first_brake_time, and
 flight_fraction = share of the window's steps without ground contact.

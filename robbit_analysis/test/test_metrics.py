@@ -1,4 +1,4 @@
-"""metrics.py on arrays: the DESIGN §5 definitions, checked against closed forms."""
+"""metrics.py on arrays: the definitions of docs/analysis.md, checked against closed forms."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Servo links: the seam between brake_trigger and the brake servo (DESIGN.md §3).
+"""Servo links: the seam between brake_trigger and the brake servo (docs/design.md §3).
 
 brake_trigger commands the brake through :class:`ServoLink` only. ``topic``
 (:class:`TopicServoLink`) publishes the servo pulse width on ``hw/servo/command`` to the sim

@@ -1,7 +1,7 @@
 """Motor-driver logic, ROS-free: torque <-> current, limits, setpoint checks, watchdog, encoder.
 
 The EC 60 flat drives the flywheel through a 2.4:1 reduction (the motor turns 2.4x the
-flywheel; research hardware_protocols.md §2). The stack's torques are flywheel side (DESIGN.md
+flywheel; docs/hardware.md). The stack's torques are flywheel side (docs/design.md
 §2, ``torque_reference: flywheel``); the EPOS2 speaks motor-side device units:
 
     i_motor [A] = T_flywheel / (gear_ratio · k_T)          (ideal gear, no losses)
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import math
 
 GEAR_RATIO = 2.4  # motor turns per flywheel turn
-TORQUE_CONSTANT = 0.0534  # EC 60 flat 100 W, N·m/A, motor side (research §2)
+TORQUE_CONSTANT = 0.0534  # EC 60 flat 100 W, N·m/A, motor side (docs/hardware.md)
 # Quadrature counts per motor revolution: 500-line encoder x 4 (the sim's default encoder).
 COUNTS_PER_REVOLUTION = 2000
 TORQUE_REFERENCES = ('flywheel', 'motor')

@@ -1,4 +1,4 @@
-"""Motor transports: the seam between motor_driver and the motor controller (DESIGN.md §3).
+"""Motor transports: the seam between motor_driver and the motor controller (docs/design.md §3).
 
 motor_driver talks to the motor only through :class:`MotorTransport`: it hands over a current
 setpoint in device units and gets feedback samples back through the callback it registered.
@@ -20,7 +20,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from robbit_control.polled import SAMPLE_READER_QOS
+from robbit_common.polled import SAMPLE_READER_QOS
 from robbit_control.seams import MotorFeedback, MotorTransport
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback
 

@@ -1,4 +1,4 @@
-"""EPOS2 protocol layers against the research's test frames (hardware_protocols.md §1.4, §1.6).
+"""EPOS2 protocol layers against the reference test frames (docs/hardware.md).
 
 Pure tests, no port: the same vectors (robbit_protocols.epos2.vectors) check the emulator in
 robbit_sim/test/test_emulator_epos2_core.py.

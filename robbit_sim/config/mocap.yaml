@@ -1,5 +1,5 @@
 # mocap_node: every parameter with its default (declared, with descriptions and ranges, in
-# robbit_sim/sim_params.py). Noise, latency and dropouts follow research/hardware_protocols.md
+# robbit_sim/sim_params.py). Noise, latency and dropouts follow docs/hardware.md
 # §4.2 and §4.5 (tags [U]: tune against a real OptiTrack recording).
 /**/mocap_node:
   ros__parameters:

@@ -1,7 +1,7 @@
 # sim_node: every parameter with its default (declared, with descriptions and ranges, in
 # robbit_sim/sim_params.py; `ros2 param describe /robbit/sim_node <name>` shows them).
 # Comment: [unit] [range] or (choices); read-only ones can only be set at start-up.
-# Physics (paper Table I) and device values tagged [U] in the research are unverified.
+# Physics (paper Table I) and device values tagged [U] in docs/hardware.md are unverified.
 /**/sim_node:
   ros__parameters:
     pacing: 'realtime'                    # (realtime | max | lockstep)

@@ -1,14 +1,15 @@
 """Device models the sim node puts between the wire (`hw/*` topics) and the physics. ROS-free.
 
 - `Epos2Model`: maxon EPOS2 in current mode (CiA 402 "operation enabled") driving the EC 60 flat
-  through the 2.4:1 gear, with the motor encoder as the EPOS2 reports it (research
-  hardware_protocols §1.9, §1.13, §2). Device units on the motor side: mA, quadrature counts,
-  rpm. The physics sees SI on the flywheel side: torque [N·m], θ [rad], θ̇ [rad/s].
-- `ServoModel`: the Parallax standard servo that moves the brake plate (research §3.1-3.2):
+  through the 2.4:1 gear, with the motor encoder as the EPOS2 reports it (docs/hardware.md).
+  Device units on the motor side: mA, quadrature counts, rpm. The physics sees SI on the
+  flywheel side: torque [N·m], θ [rad], θ̇ [rad/s].
+- `ServoModel`: the Parallax standard servo that moves the brake plate (docs/hardware.md):
   pulse width [µs] → angle [deg], a 20 ms frame, a rate-limited plate.
 
-Numbers tagged [U] in the research (motor constants, servo speed, encoder resolution) are
-parameters with the research's values as defaults; measure them before trusting a result.
+Numbers tagged [U] (unverified) in docs/hardware.md (motor constants, servo speed, encoder
+resolution) are parameters with the reference values as defaults; measure them before
+trusting a result.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 
-# CiA 402 statuswords the EPOS2 emulator uses (research §1.9, recommended concrete words)
+# CiA 402 statuswords the EPOS2 emulator uses (docs/hardware.md, recommended concrete words)
 STATUSWORD_SWITCH_ON_DISABLED = 0x0140
 STATUSWORD_OPERATION_ENABLED = 0x0137
 
@@ -47,16 +48,16 @@ class Epos2Model:
     """EPOS2 current loop, torque output and encoder sampling for one motor.
 
     Parameters (units in the names where two meet):
-    - torque_constant [N·m/A], motor side (EC 60 flat 100 W: 0.0534, research §2 [U]).
+    - torque_constant [N·m/A], motor side (EC 60 flat 100 W: 0.0534, docs/hardware.md [U]).
     - gear_ratio: motor turns per flywheel turn (2.4). Flywheel torque = current · kT · ratio.
     - current_limit_ma [mA]: the setpoint is clamped to ±limit (EPOS2 24/5: 5 A [U]).
-    - current_time_constant [s]: first-order lag of the current loop (0.5 ms, research §1.13
+    - current_time_constant [s]: first-order lag of the current loop (0.5 ms, docs/hardware.md
       gives 0.5-1 ms [U]); 0 gives an instantaneous loop.
     - current_slew_rate [mA/s] or None: optional rate limit on top of the lag.
     - max_speed_rpm [rpm] or None: above this motor speed the EPOS2 stops driving further in the
-      direction of motion (the current-mode speed limit 0x6410/04, research §1.10; how the real
+      direction of motion (the current-mode speed limit 0x6410/04, docs/hardware.md; how the real
       device limits is [U]); default the EC 60 flat no-load speed, 4300 rpm.
-    - counts_per_revolution: quadrature counts per motor revolution. The research names no
+    - counts_per_revolution: quadrature counts per motor revolution. docs/hardware.md names no
       encoder for Robbit; 2000 = a 500-line encoder × 4 [U]. Hall sensors only would be 42
       (6 × 7 pole pairs).
     - velocity_window [s]: the velocity is the count difference over this window (5 ms).
@@ -208,10 +209,10 @@ class ServoModel:
     """Parallax standard servo moving the brake plate.
 
     Pulse width [µs] maps linearly to the horn angle [deg]: pulse_min_us → 0°, slope
-    degrees_per_us (1000-2000 µs ↔ 0-180°, research §3.1). Pulses outside
+    degrees_per_us (1000-2000 µs ↔ 0-180°, docs/hardware.md). Pulses outside
     [pulse_min_us, pulse_max_us] are clamped. A new pulse width takes effect at the next frame
     (frame_period, 20 ms; 0 = at once), then the horn turns towards it at speed_deg_per_s
-    (60°/0.19 s, research §3.2 [U]). The plate is `engaged` once the horn reaches the engage
+    (60°/0.19 s, docs/hardware.md [U]). The plate is `engaged` once the horn reaches the engage
     angle, `released` once back at the release angle; `blocking` (plate in the pins' path)
     turns on at engaged and off at released.
     """

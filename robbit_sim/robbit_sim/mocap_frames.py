@@ -1,8 +1,8 @@
 """Frame map between the paper's planar coordinates and the motion-capture world frame.
 
 ROS-free. The robot moves in a vertical plane; the paper uses (x forward, y up, φ
-counter-clockwise seen with x to the right and y up; DESIGN.md §2). The mocap world frame is
-REP 103 `world`: x forward, y left, z up (DESIGN.md §4). The paper's plane is therefore the
+counter-clockwise seen with x to the right and y up; docs/design.md §2). The mocap world frame is
+REP 103 `world`: x forward, y left, z up (docs/design.md §4). The paper's plane is therefore the
 world x-z plane, seen from −y (so that world x points right and z up), and
 
     position    = (x, 0, y)

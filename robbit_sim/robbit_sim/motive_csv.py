@@ -1,6 +1,6 @@
 """Reader and writer of OptiTrack Motive CSV exports (format 1.2x), ROS-free.
 
-Layout (research/hardware_protocols.md §4.3)::
+Layout (docs/hardware.md)::
 
     Format Version,1.23,Take Name,<name>,...,Export Frame Rate,250.000000,...,
         Rotation Type,Quaternion,Length Units,Millimeters,Coordinate Space,Global

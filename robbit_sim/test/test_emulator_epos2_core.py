@@ -1,6 +1,6 @@
 """EPOS2 emulator core, pure (bytes in, bytes out, time passed in): no pty, no threads.
 
-Byte-exact against the research's §1.6 frames (shared with the driver tests), the V1
+Byte-exact against the reference §1.6 frames (shared with the driver tests), the V1
 handshake, abort codes, the CiA 402 state machine and the fault injection.
 """
 
@@ -54,7 +54,7 @@ def test_read_vectors_answer_byte_exact(host, vector):
     answer = host.transaction(vector.wire)
     expected = {0x6041: 0x0140, 0x606C: 0x0437, 0x2028: 0x0437}[vector.index]
     assert answer == framing.read_answer(0, od.encode(od.BY_KEY[(vector.index, 0)], expected))
-    if vector.index == 0x606C:  # value 0x0437: exactly the research's answer frame
+    if vector.index == 0x606C:  # value 0x0437: exactly the reference answer frame
         assert framing.encode_v1(0, answer) == vectors.ANSWERS[0].wire
 
 

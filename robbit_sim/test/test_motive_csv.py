@@ -8,7 +8,7 @@ import pytest
 from robbit_sim.mocap_frames import planar_to_pose, pose_to_planar
 from robbit_sim.motive_csv import read_motive_csv, write_motive_csv
 
-# A hand-written export in the 1.23 layout of research/hardware_protocols.md §4.3 (Y-up, mm),
+# A hand-written export in the 1.23 layout of docs/hardware.md (Y-up, mm),
 # with a rigid-body marker column and a mean marker error the reader must skip.
 HAND_WRITTEN = '\n'.join(
     [

@@ -2,7 +2,7 @@
 
 The cube lies on a face; one angular impulse dzeta about the edge in contact throws it into a
 ballistic hop (eq 20). Its size follows the disc: the centre of mass to edge distance is
-l = 2 (R - a), with the take-off direction at alpha = pi/4 (DESIGN.md section 5). The robot's
+l = 2 (R - a), with the take-off direction at alpha = pi/4 (docs/analysis.md). The robot's
 mass and body inertia are reused.
 
 Units: speeds m/s, impulses N*m*s, impulse per distance N*m*s/m, energies J.

@@ -1,7 +1,7 @@
 """Fixed-point controls beta* = (T*, dzeta_lim*) of the return map (paper Section III-A).
 
 For a take-off state z0 = (phi0, phi_dot0), given as take-off angle and take-off energy
-(DESIGN.md section 2), find the control that maps z0 onto itself: Gamma(z0; beta*) = z0.
+(docs/design.md §2), find the control that maps z0 onto itself: Gamma(z0; beta*) = z0.
 Eq 16's cost compares phi_dot and the transferred impulse after a stance stopped at phi0; the
 map here stops the stance at the impulse limit (as the controller does), so the two
 recurring quantities are phi and phi_dot and the residual is Gamma(z0) - z0 - the same
@@ -406,7 +406,7 @@ class FixedPointGrid:
     )
 
     def rows(self):
-        """One dict per cell, angle-major: the fixed_points.csv rows (DESIGN.md section 6
+        """One dict per cell, angle-major: the fixed_points.csv rows (docs/design.md §6
         columns first)."""
         out = []
         for i, angle in enumerate(self.angles):

@@ -16,14 +16,14 @@ the flywheel's relative speed at the impulse limit. One cycle for a control beta
    normal force must stay positive (bilateral constraint: else the ground would pull) and
    the friction ratio below mu.
 
-Modelling decisions shared with robbit_sim (DESIGN.md section 2): translational mass is
+Modelling decisions shared with robbit_sim (docs/design.md §2): translational mass is
 RobotParams.mass (mass_model), flywheel axis at the centre of mass, torque T on the side of
 `torque_reference` ('flywheel': T acts on the flywheel; 'motor': T is the motor torque and the
 flywheel gets gear_ratio * T, as the motor driver converts it; every torque in and out of the
 map and the fixed-point search is on that side), torque held at zero for `hold_time` after
 the brake and *not* gated by contact (so a long flight already charges the flywheel;
 `torque_gating='contact'` gives the paper's idealised "torque from touchdown" instead).
-Angles follow DESIGN.md: phi = 0 with the centre of mass below the disc centre, forward
+Angles follow docs/design.md §2: phi = 0 with the centre of mass below the disc centre, forward
 rolling has phi_dot < 0, take-off angles of forward gaits < 0.
 
 Everything is vectorised over numpy arrays (states and controls broadcast together). Two
@@ -187,7 +187,7 @@ def posture_energy(phi, p):
 
 
 def takeoff_energy(phi, phi_dot, p):
-    """Take-off energy [J] of a rolling state (DESIGN.md section 2; flywheel excluded)."""
+    """Take-off energy [J] of a rolling state (docs/design.md §2; flywheel excluded)."""
     return 0.5 * contact_inertia(phi, p) * phi_dot**2 + posture_energy(phi, p)
 
 

@@ -81,34 +81,6 @@ def fixed_point_stability(
     )
 
 
-def iterate_map(phi0, phi_dot0, torque, impulse_limit, params, n_iter, backend='numba'):
-    """Iterate Gamma n_iter times with a fixed control; returns (phis, phi_dots, flags)
-    with shape (n_iter + 1, n); once a cycle fails, its entries are NaN."""
-    phi = np.asarray(phi0, dtype=float).ravel().copy()
-    w = np.asarray(phi_dot0, dtype=float).ravel().copy()
-    torque = np.broadcast_to(np.asarray(torque, dtype=float), phi.shape)
-    dz = np.broadcast_to(np.asarray(impulse_limit, dtype=float), phi.shape)
-    phis, ws = [phi.copy()], [w.copy()]
-    flags = np.zeros(phi.size, dtype=np.int64)
-    for _ in range(n_iter):
-        alive = flags == 0
-        res = return_map(
-            np.where(alive, phi, -0.5),
-            np.where(alive, w, -1.0),
-            torque,
-            dz,
-            params,
-            backend=backend,
-        )
-        fatal = alive & ((res.flags & FATAL) != 0)
-        flags[fatal] = res.flags[fatal]
-        phi = np.where(flags == 0, res.phi, np.nan)
-        w = np.where(flags == 0, res.phi_dot, np.nan)
-        phis.append(phi.copy())
-        ws.append(w.copy())
-    return np.array(phis), np.array(ws), flags
-
-
 def map_power(phi, phi_dot, torque, impulse_limit, params, k, backend='numba'):
     """Gamma^k: k cycles with a fixed control; returns (phi, phi_dot, flags)."""
     flags = np.zeros(np.size(phi), dtype=np.int64)

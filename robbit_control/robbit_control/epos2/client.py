@@ -1,6 +1,5 @@
 """Host side of the EPOS2 serial link (pyserial): ReadObject / WriteObject with timeouts and
-retries, over the V1 RS232 handshake or the V2 USB framing (research hardware_protocols.md
-§1.3, §1.7, §1.12).
+retries, over the V1 RS232 handshake or the V2 USB framing (docs/hardware.md).
 
 One transaction at a time under a lock.  Link-level failures (timeout, 'F', bad CRC, a
 stray byte) are retried up to ``retries`` times; an abort code from the device is not (it
@@ -137,7 +136,7 @@ class Epos2Client:
                 )
             except (serial.SerialException, OSError, ValueError) as exc:
                 raise Epos2LinkError(f'cannot open EPOS2 port {self.port}: {exc}') from exc
-            # real ttyS/ttyUSB only; a pty refuses with ValueError (research §1.11)
+            # real ttyS/ttyUSB only; a pty refuses with ValueError (docs/hardware.md)
             with contextlib.suppress(ValueError, OSError, AttributeError, NotImplementedError):
                 ser.set_low_latency_mode(True)
             self._serial = ser

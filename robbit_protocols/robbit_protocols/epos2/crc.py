@@ -1,4 +1,4 @@
-"""CRC-CCITT of the maxon EPOS2 serial protocols (research hardware_protocols.md §1.4).
+"""CRC-CCITT of the maxon EPOS2 serial protocols (docs/hardware.md).
 
 maxon computes the CRC over 16-bit words: polynomial 0x1021, initial value 0, MSB first, no
 reflection, no final XOR, with one zero word appended ("augmented" form).  The result is sent

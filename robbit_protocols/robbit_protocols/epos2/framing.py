@@ -1,4 +1,4 @@
-"""Frame layers of the maxon EPOS2 serial protocols (research hardware_protocols.md §1.3, §1.7).
+"""Frame layers of the maxon EPOS2 serial protocols (docs/hardware.md).
 
 V1 "MAXON_RS232" (RS232 connector, also through a USB-RS232 converter)::
 
@@ -167,7 +167,7 @@ class V2Decoder:
 
 
 # ---------------------------------------------------------------------------- commands
-# ReadObject / WriteObject payloads, identical in V1 and V2 (research §1.5).
+# ReadObject / WriteObject payloads, identical in V1 and V2 (docs/hardware.md).
 
 
 def read_request(index: int, subindex: int, node_id: int) -> bytes:

@@ -1,6 +1,6 @@
 """EPOS2 object dictionary entries used by Robbit, CiA 402 words and abort codes.
 
-Indices, types and units from research hardware_protocols.md §1.9 (the confidence of each
+Indices, types and units from docs/hardware.md (the confidence of each
 entry is given there; ``[U]`` entries are marked ``unverified`` here too).  ReadObject always
 returns 4 data bytes: the upper bytes of a short object are unspecified, so :func:`decode`
 masks to the object's size and sign-extends (§1.5).
@@ -111,16 +111,13 @@ BY_NAME: dict[str, ObjectDef] = {obj.name: obj for obj in OBJECTS}
 # Modes of operation (0x6060)
 MODE_CURRENT = -3
 
-# Controlword commands (CiA 402; maxon DcsCanOpenDriveDef.h)
-CW_DISABLE_VOLTAGE = 0x0000
-CW_QUICK_STOP = 0x0002
+# Controlword commands the drive sends (CiA 402; maxon DcsCanOpenDriveDef.h)
 CW_SHUTDOWN = 0x0006
 CW_SWITCH_ON = 0x0007
-CW_DISABLE_OPERATION = 0x0007
 CW_ENABLE_OPERATION = 0x000F
 CW_FAULT_RESET = 0x0080
 
-# Device states (CiA 402) and the statusword the emulator reports for each (research §1.9).
+# Device states (CiA 402) and the statusword the emulator reports for each (docs/hardware.md).
 NOT_READY_TO_SWITCH_ON = 'not ready to switch on'
 SWITCH_ON_DISABLED = 'switch on disabled'
 READY_TO_SWITCH_ON = 'ready to switch on'
@@ -138,8 +135,6 @@ STATUSWORDS = {
     QUICK_STOP_ACTIVE: 0x0117,
     FAULT: 0x0108,
 }
-
-SW_FAULT_BIT = 0x0008
 
 
 def device_state(statusword: int) -> str:
@@ -161,7 +156,7 @@ def device_state(statusword: int) -> str:
     }.get(masked, f'unknown (statusword 0x{statusword:04X})')
 
 
-# Abort codes returned in the ErrorCode DWORD (maxon ErrorCode_Definitions.h, research §1.5).
+# Abort codes returned in the ErrorCode DWORD (maxon ErrorCode_Definitions.h, docs/hardware.md).
 ERR_NONE = 0x00000000
 ERR_TOGGLE = 0x05030000
 ERR_SDO_TIMEOUT = 0x05040000

@@ -1,7 +1,7 @@
-"""Test frames of research hardware_protocols.md §1.6 (V1, node 1), in wire order.
+"""Test frames of docs/hardware.md (V1, node 1), in wire order.
 
 One place for the vectors, imported by the driver tests (robbit_control/test) and the
-emulator tests (robbit_sim/test).  They come from the research's own encoder, cross-checked
+emulator tests (robbit_sim/test).  They come from the reference own encoder, cross-checked
 against maxon's published EPOS4 CRC examples, not from a capture of a real EPOS2.
 """
 
@@ -107,7 +107,7 @@ ANSWERS = (
 # V2 (USB) ReadObject 0x6041, node 1: DLE STX OpCode Len(words) data CRC.
 V2_READ_STATUSWORD = bytes.fromhex('90 02 10 02 41 60 00 01 64 CF')
 
-# maxon EPOS4 Communication Guide examples (V2 header word, research §1.4): the frame words
+# maxon EPOS4 Communication Guide examples (V2 header word, docs/hardware.md): the frame words
 # (header and data, without the appended zero word) -> CRC.
 EPOS4_GUIDE_CRCS = (
     ((0x0260, 0xB001, 0x0030), 0x622E),

@@ -87,7 +87,7 @@ class PtyServer:
 
     def _open_pty(self) -> None:
         master, slave = os.openpty()
-        tty.setraw(slave)  # raw before the host opens it (research §1.13)
+        tty.setraw(slave)  # raw before the host opens it (docs/hardware.md)
         os.set_blocking(master, False)  # select() can race with the host opening the port
         self._master, self.port = master, os.ttyname(slave)
         if self.detect_open:

@@ -12,7 +12,7 @@ from .contact import solve_contact
 from .params import BRAKE_MODELS, MASS_MODELS, RobotParams
 from .shape import ContactShape, OffCentredDisc
 from .simulator import Simulator, StepInfo
-from .stance import rolling_state, stance_acceleration, stance_inertia, takeoff_energy
+from .stance import rolling_state
 
 __all__ = [
     'BRAKE_MODELS',
@@ -24,7 +24,4 @@ __all__ = [
     'StepInfo',
     'rolling_state',
     'solve_contact',
-    'stance_acceleration',
-    'stance_inertia',
-    'takeoff_energy',
 ]

@@ -16,7 +16,7 @@ MASS_MODELS = ('total', 'body')
 BRAKE_MODELS = ('ideal', 'servo')
 
 # Brake plate travel time. No stored Parallax document gives the servo speed; the one modelling
-# file found uses 60°/0.19 s (research §3.2, tag [U]). The plate swings about 18° between release
+# file found uses 60°/0.19 s (hardware.md, tag [U]). The plate swings about 18° between release
 # (1500 µs) and engage (1600 µs) pulses (devices.ServoModel defaults), so 18° · 0.19 s / 60°.
 DEFAULT_SERVO_TRAVEL_TIME = 18.0 * 0.19 / 60.0
 

@@ -1,6 +1,6 @@
 """Time stepping of a batch of Robbits: off-centred disc + flywheel + brake, ROS-free.
 
-Model (DESIGN §2, paper Sections II-III): generalised coordinates q = (x, y, φ, θ), θ the
+Model (docs/design.md §2, paper Sections II-III): generalised coordinates q = (x, y, φ, θ), θ the
 flywheel angle relative to the body, u = dq/dt. Kinetic energy
 ½ m (ẋ² + ẏ²) + ½ I_S φ̇² + ½ I_R (φ̇ + θ̇)² (flywheel axis at the CoM), so the mass matrix M is
 constant. Generalised forces (0, −m g, 0, T): the motor torque T [N·m] acts +T on the flywheel
