@@ -1,4 +1,4 @@
-"""Install robbit_bringup: executables go to lib/robbit_bringup/ where `ros2 run` finds them."""
+"""Install robbit_bringup: executables (setup.cfg) go to lib/robbit_bringup/ for `ros2 run`."""
 
 import os
 import sys
@@ -8,15 +8,7 @@ sys.path.insert(
 )
 from robbit_setup import robbit_setup
 
-# Executable -> entry point: lib/robbit_bringup/<name>; build_ws.sh links robbit-<name>.
-EXECUTABLES = {
-    'recorder': 'robbit_bringup.recorder:main',
-    'stack': 'robbit_bringup.stack:main',
-    'demo': 'robbit_bringup.demo:main',
-}
-
 robbit_setup(
     'robbit_bringup',
     'Robbit bringup: one YAML, the stack launcher, launch file, MCAP recorder.',
-    EXECUTABLES,
 )

@@ -1,6 +1,7 @@
 """The one setup() of every Robbit ament_python package, imported by each package's setup.py.
 
-Each executable is installed into lib/<package>/ only, where ``ros2 run`` and
+Each executable (setup.cfg ``[options.entry_points] console_scripts``) is installed into
+lib/<package>/ only, where ``ros2 run`` and
 ``ros2 pkg executables`` find it once.  The ``robbit-<name>`` commands of the activated
 environment (underscores as hyphens) are links made by tools/build_ws.sh in
 ros2_ws/install/robbit_bin, which ros2_ws/activate.sh puts on PATH.
@@ -11,8 +12,8 @@ from glob import glob
 from setuptools import find_packages, setup
 
 
-def robbit_setup(package_name: str, description: str, executables: dict | None = None) -> None:
-    """setup() for ``package_name``; ``executables`` maps executable name -> entry point."""
+def robbit_setup(package_name: str, description: str) -> None:
+    """setup() for ``package_name``; its executables are the console_scripts of setup.cfg."""
     setup(
         name=package_name,
         version='0.1.0',
@@ -29,9 +30,4 @@ def robbit_setup(package_name: str, description: str, executables: dict | None =
         maintainer_email='robbit-maintainers@example.org',
         description=description,
         license='Apache-2.0',
-        entry_points={
-            'console_scripts': [
-                f'{name} = {target}' for name, target in (executables or {}).items()
-            ]
-        },
     )

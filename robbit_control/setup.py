@@ -1,4 +1,4 @@
-"""Install robbit_control: executables go to lib/robbit_control/ where `ros2 run` finds them."""
+"""Install robbit_control: executables (setup.cfg) go to lib/robbit_control/ for `ros2 run`."""
 
 import os
 import sys
@@ -8,14 +8,7 @@ sys.path.insert(
 )
 from robbit_setup import robbit_setup
 
-# Executable -> entry point: lib/robbit_control/<name>; build_ws.sh links robbit-<name>.
-EXECUTABLES = {
-    'motor_driver': 'robbit_control.motor_driver:main',
-    'brake_trigger': 'robbit_control.brake_trigger:main',
-}
-
 robbit_setup(
     'robbit_control',
     'Robbit drivers: motor-torque driver and servo-brake trigger (MSI cycle).',
-    EXECUTABLES,
 )

@@ -1,7 +1,7 @@
 """The environment is exactly what `make setup` produced, and the packages are laid out for
 `ros2 run` (ament index, lib/<pkg>/<exe>) and for the activated shell (robbit-* scripts)."""
 
-import ast
+import configparser
 import importlib.metadata
 import os
 import pathlib
@@ -46,11 +46,13 @@ def test_installed_distributions_are_exactly_the_lock_file():
 
 
 def _executables(package):
-    tree = ast.parse((ROOT / package / 'setup.py').read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Assign) and getattr(node.targets[0], 'id', '') == 'EXECUTABLES':
-            return ast.literal_eval(node.value)
-    raise AssertionError(f'{package}/setup.py has no EXECUTABLES dict')
+    config = configparser.ConfigParser()
+    config.read(ROOT / package / 'setup.cfg')
+    lines = config.get('options.entry_points', 'console_scripts', fallback='').splitlines()
+    executables = dict(line.split(' = ', 1) for line in lines if line.strip())
+    if not executables:
+        raise AssertionError(f'{package}/setup.cfg has no console_scripts')
+    return executables
 
 
 @pytest.mark.parametrize('package', ALL_PACKAGES)

@@ -23,26 +23,21 @@ Python executor, one non-blocking pass every ``SERVICE_PERIOD`` s.
 from __future__ import annotations
 
 import math
-import signal
-import threading
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.qos import (
     QoSDurabilityPolicy,
     QoSHistoryPolicy,
     QoSProfile,
     QoSReliabilityPolicy,
 )
-from rclpy.signals import SignalHandlerOptions
 
 from robbit_analysis.metrics import CubeParams, OnlineGaitMetrics, planar_from_pose
 from robbit_common import params as robbit_params
 from robbit_common.param_spec import ParamSpec
-from robbit_common.params import STARTUP_ERRORS, RobbitNode, startup_failed
+from robbit_common.params import RobbitNode
 from robbit_common.polled import PolledGroup, never_dispatched, spin_polled, take_all
 from robbit_common.published import CountedPublishers
 from robbit_msgs.msg import BrakeEvent, GaitMetrics, RobotState
@@ -234,38 +229,17 @@ class GaitMetricsNode(CountedPublishers, RobbitNode):
         self.last = figures
 
 
-# SIGINT/SIGTERM only set this flag (an exception raised from a signal handler inside
-# rclpy's C++ take comes out as a RuntimeError and a traceback instead).
-_STOP = threading.Event()
+def _spin(node, stopped) -> None:
+    spin_polled(node, node.poll_period, node.poll, stopped, SERVICE_PERIOD)
 
 
-def _interrupt(signum, frame):
-    _STOP.set()
+def _log_received(node) -> None:
+    received = ', '.join(f'{t} {n}' for t, n in node.received.items())
+    node.get_logger().info(f'received: {received}')
 
 
 def main(args=None) -> None:
-    try:
-        robbit_params.init('gait_metrics', args, signal_handler_options=SignalHandlerOptions.NO)
-    except STARTUP_ERRORS as error:
-        startup_failed('gait_metrics', error)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node = None
-    try:
-        try:
-            node = GaitMetricsNode()
-            node.check_overrides()
-        except (*STARTUP_ERRORS, ValueError) as error:
-            startup_failed('gait_metrics', error)
-        spin_polled(node, node.poll_period, node.poll, _STOP.is_set, SERVICE_PERIOD)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            received = ', '.join(f'{t} {n}' for t, n in node.received.items())
-            node.get_logger().info(f'received: {received}')
-            node.destroy_node()
-        rclpy.try_shutdown()
+    robbit_params.run_node('gait_metrics', GaitMetricsNode, _spin, args, on_exit=_log_received)
 
 
 if __name__ == '__main__':

@@ -388,3 +388,56 @@ def make_executor(node: Node) -> Executor:
         executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     return executor
+
+
+def run_node(
+    name: str,
+    node_class,
+    spin,
+    args=None,
+    *,
+    code: int = 1,
+    errors: tuple = (),
+    own_signals: bool = True,
+    on_exit=None,
+) -> None:
+    """The one Jazzy ``main()`` of a Robbit node: start-up checks, spin, clean shutdown.
+
+    ``init`` (params files checked), ``node_class()`` and ``check_overrides``; a start-up
+    failure (a StartupError, ValueError or one of ``errors``) is one FATAL line and exit
+    ``code``.  ``spin(node, stopped)`` runs until it returns; with ``own_signals`` SIGINT and
+    SIGTERM only set ``stopped`` (an exception raised from a signal handler inside rclpy's C++
+    take comes out as a RuntimeError and a traceback instead), else rclpy's handlers raise
+    KeyboardInterrupt.  Then ``on_exit(node)`` (a last log line), ``destroy_node`` and shutdown.
+    """
+    import signal
+    import threading
+
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = threading.Event()
+    options = {'signal_handler_options': SignalHandlerOptions.NO} if own_signals else {}
+    try:
+        init(name, args, **options)
+    except STARTUP_ERRORS as error:
+        startup_failed(name, error, code)
+    if own_signals:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, lambda signum, frame: stop.set())
+    node = None
+    try:
+        try:
+            node = node_class()
+            node.check_overrides()
+        except (*STARTUP_ERRORS, ValueError, *errors) as error:
+            startup_failed(name, error, code)
+        spin(node, stop.is_set)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if on_exit is not None:
+                on_exit(node)
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -149,6 +149,22 @@ class TestNode:
         self._rclpy.try_shutdown(context=self.context)
 
 
+NS_ARGS = ['--ros-args', '-r', '__ns:=/robbit']  # a node started by hand into the namespace
+
+
+def to_time(t: float):
+    """builtin_interfaces/Time of t [s] (rounded to the nanosecond)."""
+    from builtin_interfaces.msg import Time
+
+    ns = round(t * 1e9)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def seconds(stamp) -> float:
+    """A builtin_interfaces/Time in seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 def spin_until_stopped(node) -> None:
     """Spin a helper process's node until Ctrl-C / SIGINT, then destroy it and shut down."""
     import rclpy

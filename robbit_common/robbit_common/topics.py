@@ -24,32 +24,28 @@ class Topic(NamedTuple):
     view: bool = False  # taken by the live Foxglove view
 
 
-TOPICS = (
-    Topic('motor/torque_setpoint', 'robbit_msgs/msg/MotorCommand', 'reliable', 'volatile',
-          'on change + heartbeat (brake_trigger)'),
-    Topic('motor/state', 'robbit_msgs/msg/MotorState', 'reliable', 'volatile',
-          'every feedback sample', view=True),
-    Topic('encoder', 'robbit_msgs/msg/EncoderState', 'best_effort', 'volatile',
-          'every feedback sample (1 kHz sim)'),
-    Topic('brake/command', 'robbit_msgs/msg/BrakeCommand', 'reliable', 'volatile',
-          'on change', view=True),
-    Topic('brake/events', 'robbit_msgs/msg/BrakeEvent', 'reliable', 'transient_local',
-          'one per trigger', view=True),
-    Topic('sim/state', 'robbit_msgs/msg/RobotState', 'reliable', 'volatile',
-          '1 kHz (one per sim sample)', view=True),
-    Topic('hw/motor/command', 'robbit_msgs/msg/HwMotorCommand', 'reliable', 'volatile',
-          'every feedback sample'),
-    Topic('hw/motor/feedback', 'robbit_msgs/msg/HwMotorFeedback', 'best_effort', 'volatile',
-          '1 kHz (sim) / EPOS2 cycle'),
-    Topic('hw/servo/command', 'robbit_msgs/msg/HwServoCommand', 'reliable', 'volatile',
-          'on change'),
-    Topic('gait/metrics', 'robbit_msgs/msg/GaitMetrics', 'reliable', 'volatile',
-          '1 Hz (publish_period)', view=True),
-    Topic('mocap/pose', 'geometry_msgs/msg/PoseStamped', 'best_effort', 'volatile',
-          '250 Hz (rate)', view=True),
-    Topic('/clock', 'rosgraph_msgs/msg/Clock', 'reliable', 'volatile',
-          '1 kHz (the sim is the clock)'),
-)  # fmt: skip
+# name, type, reliability, durability, view (taken by the live view), nominal rate
+_TABLE = """
+motor/torque_setpoint  robbit_msgs/msg/MotorCommand     reliable     volatile         -     on change + heartbeat
+motor/state            robbit_msgs/msg/MotorState       reliable     volatile         view  every feedback sample
+encoder                robbit_msgs/msg/EncoderState     best_effort  volatile         -     every feedback sample
+brake/command          robbit_msgs/msg/BrakeCommand     reliable     volatile         view  on change
+brake/events           robbit_msgs/msg/BrakeEvent       reliable     transient_local  view  one per trigger
+sim/state              robbit_msgs/msg/RobotState       reliable     volatile         view  1 kHz, one per sim sample
+hw/motor/command       robbit_msgs/msg/HwMotorCommand   reliable     volatile         -     every feedback sample
+hw/motor/feedback      robbit_msgs/msg/HwMotorFeedback  best_effort  volatile         -     1 kHz (sim), EPOS2 cycle
+hw/servo/command       robbit_msgs/msg/HwServoCommand   reliable     volatile         -     on change
+gait/metrics           robbit_msgs/msg/GaitMetrics      reliable     volatile         view  1 Hz (publish_period)
+mocap/pose             geometry_msgs/msg/PoseStamped    best_effort  volatile         view  250 Hz (rate)
+/clock                 rosgraph_msgs/msg/Clock          reliable     volatile         -     1 kHz, the sim is the clock
+"""  # noqa: E501
+
+TOPICS = tuple(
+    Topic(name, type_, reliability, durability, ' '.join(rate), view == 'view')
+    for name, type_, reliability, durability, view, *rate in (
+        line.split() for line in _TABLE.strip().splitlines()
+    )
+)
 
 BY_NAME = {topic.name: topic for topic in TOPICS}
 # What a run records (the recorder's default `topics`, the stack's wait for its subscriptions).

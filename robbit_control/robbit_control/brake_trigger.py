@@ -254,17 +254,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
                 reason=f'servo_engage_us {engage} and servo_release_us {release} are less than '
                 f'{MIN_PULSE_SEPARATION_US} us apart: the plate would not move',
             )
-        names = (
-            'torque',
-            'impulse_limit',
-            'hold_time',
-            'release_delay',
-            'inertia_body',
-            'inertia_flywheel',
-            'torque_reference',
-            'gear_ratio',
-        )
-        values = {name: get(name) for name in names}
+        values = {name: get(name) for name in CYCLE_PARAMETERS}
         if None in values.values():
             return SetParametersResult(successful=True)  # checked once all are declared
         try:

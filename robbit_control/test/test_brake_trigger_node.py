@@ -9,7 +9,6 @@ best effort; a step whose answer does not come is re-sent.
 
 from __future__ import annotations
 
-from builtin_interfaces.msg import Time
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -23,11 +22,11 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
 from robbit_common.polled import SAMPLE_READER_QOS
+from robbit_common.testing import NS_ARGS, seconds, to_time
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, HwServoCommand, MotorCommand
 
 pytestmark = pytest.mark.ros
 
-NS_ARGS = ['--ros-args', '-r', '__ns:=/robbit']
 DT = 1e-3
 T0 = 100.0  # sim time of the first sample [s]
 I_S, I_R = 3e-3, 1.5e-3
@@ -35,15 +34,6 @@ GAIN = I_S * I_R / (I_S + I_R)  # eqs 8-9, computed here independently of the no
 TORQUE, LIMIT, HOLD, RELEASE = 0.16, 0.058, 0.1, 0.08
 ENGAGE_US, RELEASE_US = 1600, 1500
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def to_time(t: float) -> Time:
-    ns = round(t * 1e9)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 class Rig:

@@ -9,29 +9,19 @@ from __future__ import annotations
 
 import math
 
-from builtin_interfaces.msg import Time
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 
+from robbit_common.testing import NS_ARGS, seconds, to_time
 from robbit_msgs.msg import EncoderState, HwMotorCommand, HwMotorFeedback, MotorCommand, MotorState
 
 pytestmark = pytest.mark.ros
 
-NS_ARGS = ['--ros-args', '-r', '__ns:=/robbit']
 DT = 1e-3
 T0 = 50.0
 GEAR, KT, CPR = 2.4, 0.0534, 2000
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def to_time(t: float) -> Time:
-    ns = round(t * 1e9)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 class Rig:

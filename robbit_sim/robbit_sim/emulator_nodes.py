@@ -20,11 +20,10 @@ import threading
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from robbit_common import params as robbit_params
-from robbit_common.params import STARTUP_ERRORS, RobbitNode, startup_failed
+from robbit_common.params import RobbitNode
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand
 from robbit_sim.emulators import arduino_emulator, epos2_emulator
 
@@ -127,24 +126,14 @@ class ServoEmulatorNode(_EmulatorNode):
 
 
 def _run(node_class, name: str, args=None):
-    try:
-        robbit_params.init(name, args)
-    except STARTUP_ERRORS as error:
-        startup_failed(name, error)
-    node = None
-    try:
-        try:
-            node = node_class()
-            node.check_overrides()
-        except (*STARTUP_ERRORS, ValueError, OSError) as error:
-            startup_failed(name, error)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    robbit_params.run_node(
+        name,
+        node_class,
+        lambda node, _: rclpy.spin(node),
+        args,
+        errors=(OSError,),
+        own_signals=False,
+    )
 
 
 def epos2_main(args=None):

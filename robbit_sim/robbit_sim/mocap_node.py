@@ -28,8 +28,6 @@ Backends (parameter `backend`):
 from __future__ import annotations
 
 import math
-import signal
-import threading
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
@@ -40,12 +38,11 @@ try:
     from rclpy.experimental import EventsExecutor
 except ImportError:  # older rclpy
     EventsExecutor = None
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
 
 from robbit_common import params as robbit_params
-from robbit_common.params import STARTUP_ERRORS, RobbitNode, declare_all, startup_failed
+from robbit_common.params import RobbitNode, declare_all
 from robbit_common.polled import PolledGroup, never_dispatched, spin_polled, take_all
 from robbit_common.published import CountedPublishers
 from robbit_msgs.msg import RobotState
@@ -205,49 +202,29 @@ class MocapNode(CountedPublishers, RobbitNode):
                 self.published += 1
 
 
-# SIGINT/SIGTERM only set this flag (an exception raised from a signal handler inside
-# rclpy's C++ take comes out as a RuntimeError and a traceback instead).
-_STOP = threading.Event()
+def _spin(node, stopped) -> None:
+    if getattr(node, 'poll_period', 0.0) > 0.0:
+        # sim/state taken in batches every poll_period; services every _SERVICE_POLL s
+        spin_polled(node, node.poll_period, node.poll, stopped, _SERVICE_POLL)
+        return
+    # One callback per state (or the csv replay timer): the C++ events executor; a Python
+    # wait set rebuilt for each of 1000 callbacks a second falls behind.
+    executor = EventsExecutor() if EventsExecutor is not None else SingleThreadedExecutor()
+    executor.add_node(node)
+    # bounded waits: our SIGINT/SIGTERM handler only runs between them
+    while rclpy.ok() and not stopped():
+        executor.spin_once(timeout_sec=0.1)
 
 
-def _interrupt(signum, frame):
-    _STOP.set()
+def _log_published(node) -> None:
+    dropped = getattr(getattr(node, 'model', None), 'dropped', 0)
+    node.get_logger().info(f'{node.published} poses published, {dropped} frames dropped')
 
 
 def main(args=None) -> None:
-    try:
-        robbit_params.init('mocap_node', args, signal_handler_options=SignalHandlerOptions.NO)
-    except STARTUP_ERRORS as error:
-        startup_failed('mocap_node', error, 2)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node = None
-    try:
-        try:
-            node = MocapNode()
-            node.check_overrides()
-        except (*STARTUP_ERRORS, ValueError, OSError) as error:
-            startup_failed('mocap_node', error, 2)
-        polled = getattr(node, 'poll_period', 0.0) > 0.0
-        if polled:
-            # sim/state taken in batches every poll_period; services every _SERVICE_POLL s
-            spin_polled(node, node.poll_period, node.poll, _STOP.is_set, _SERVICE_POLL)
-        else:
-            # One callback per state (or the csv replay timer): the C++ events executor; a
-            # Python wait set rebuilt for each of 1000 callbacks a second falls behind.
-            executor = EventsExecutor() if EventsExecutor is not None else SingleThreadedExecutor()
-            executor.add_node(node)
-            # bounded waits: our SIGINT/SIGTERM handler only runs between them
-            while rclpy.ok() and not _STOP.is_set():
-                executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            dropped = getattr(getattr(node, 'model', None), 'dropped', 0)
-            node.get_logger().info(f'{node.published} poses published, {dropped} frames dropped')
-            node.destroy_node()
-        rclpy.try_shutdown()
+    robbit_params.run_node(
+        'mocap_node', MocapNode, _spin, args, code=2, errors=(OSError,), on_exit=_log_published
+    )
 
 
 if __name__ == '__main__':
