@@ -238,52 +238,14 @@ class Recorder(RobbitNode):
         super().__init__('recorder')
         self.add_on_set_parameters_callback(self._validate_parameters)
         values = robbit_params.declare_all(self, RECORDER_PARAMETERS)
-        output = values['output']
         topics = values['topics']
         self.flush_period = values['flush_period']
-        compression = values['compression']
-        run_parameters = values['run_parameters']
         self.discovery_period = values['discovery_period']
         self.queue_depth = values['queue_depth']
-        overwrite = values['overwrite']
         self.poll_period = values['poll_period']
-        fsync = values['fsync']
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
         self.check_overrides()  # before the file exists: a failed start leaves no bag
-
-        parameters, source = load_run_parameters(run_parameters)
-        version = project_version()
-        self.bag = McapBagWriter(
-            output,
-            compression=compression,
-            fsync=fsync,
-            overwrite=overwrite,
-            library=f'robbit_recorder/{version["project_version"]} (mcap-python '
-            f'{importlib.metadata.version("mcap")})',
-        )
-        recorder_params = {
-            'output': output,
-            'topics': list(topics),
-            'flush_period': self.flush_period,
-            'compression': compression,
-            'queue_depth': self.queue_depth,
-            'poll_period': self.poll_period,
-            'use_sim_time': self.sim_time,
-            'namespace': self.get_namespace(),
-        }
-        self.bag.add_metadata(
-            'robbit',
-            {
-                'project': 'robbit',
-                **version,
-                'run_name': pathlib.Path(output).stem,
-                'started_utc': datetime.datetime.now(datetime.UTC).isoformat(),
-                'parameters': json.dumps(parameters, sort_keys=True, default=str),
-                'parameters_source': source,
-                'recorder': json.dumps(recorder_params, sort_keys=True),
-            },
-        )
-        self.bag.flush()
+        self.bag = self._open_bag(values)
 
         self.record_all = ALL_TOPICS in topics
         self.wanted = {self.resolve_topic_name(t) for t in topics if t != ALL_TOPICS}
@@ -310,12 +272,50 @@ class Recorder(RobbitNode):
         self.create_timer(self.discovery_period, self.discover, clock=steady)
         self.create_timer(self.flush_period, self.bag.flush, clock=steady)
         self.get_logger().info(
-            f'recording to {self.bag.path} ({compression}, flush every {self.flush_period} s, '
-            f'{"sim" if self.sim_time else "system"} time): '
+            f'recording to {self.bag.path} ({values["compression"]}, flush every '
+            f'{self.flush_period} s, {"sim" if self.sim_time else "system"} time): '
             + ('every topic' if self.record_all else ', '.join(sorted(self.wanted)))
         )
         self.subscribe_expected()
         self.discover()
+
+    def _open_bag(self, values: dict) -> McapBagWriter:
+        """The output file with its header and the ``robbit`` metadata record, flushed."""
+        output, compression = values['output'], values['compression']
+        parameters, source = load_run_parameters(values['run_parameters'])
+        version = project_version()
+        bag = McapBagWriter(
+            output,
+            compression=compression,
+            fsync=values['fsync'],
+            overwrite=values['overwrite'],
+            library=f'robbit_recorder/{version["project_version"]} (mcap-python '
+            f'{importlib.metadata.version("mcap")})',
+        )
+        recorder_params = {
+            'output': output,
+            'topics': list(values['topics']),
+            'flush_period': self.flush_period,
+            'compression': compression,
+            'queue_depth': self.queue_depth,
+            'poll_period': self.poll_period,
+            'use_sim_time': self.sim_time,
+            'namespace': self.get_namespace(),
+        }
+        bag.add_metadata(
+            'robbit',
+            {
+                'project': 'robbit',
+                **version,
+                'run_name': pathlib.Path(output).stem,
+                'started_utc': datetime.datetime.now(datetime.UTC).isoformat(),
+                'parameters': json.dumps(parameters, sort_keys=True, default=str),
+                'parameters_source': source,
+                'recorder': json.dumps(recorder_params, sort_keys=True),
+            },
+        )
+        bag.flush()
+        return bag
 
     def _validate_parameters(self, params):
         for param in params:

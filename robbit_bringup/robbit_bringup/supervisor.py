@@ -1,0 +1,179 @@
+"""The stack's process supervisor: node processes started as `ros2 run` would, their logs,
+their priority on the control path, and their stop in order (robbit_bringup.stack runs it).
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import signal
+import subprocess
+import threading
+
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+from robbit_bringup import graph
+from robbit_bringup.health import NodeHealth
+
+STOP_TIMEOUT = 10.0  # s of wall time a child gets to exit after SIGINT before SIGKILL
+ECHO_PROBLEMS = 5  # warning/error lines of a child echoed to our stdout (all are in its log)
+
+
+class StackError(RuntimeError):
+    """A failure the stack reports in one line and exits non-zero for."""
+
+
+def resolve_executable(package: str, executable: str) -> pathlib.Path:
+    """The file `ros2 run package executable` starts: <prefix>/lib/<package>/<executable>."""
+    try:
+        prefix = get_package_prefix(package)
+    except PackageNotFoundError as exc:
+        raise StackError(
+            f'package {package!r} not found in AMENT_PREFIX_PATH: source ros2_ws/activate.sh '
+            '(or the workspace setup) first'
+        ) from exc
+    path = pathlib.Path(prefix, 'lib', package, executable)
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise StackError(f'{package} has no executable {executable!r} (looked at {path})')
+    return path
+
+
+_PRIORITY_NOTED = []
+
+
+def _raise_priority(pid: int, name: str) -> str:
+    """Real-time scheduling for a control-path child; returns what it got ('' = nothing).
+
+    SCHED_FIFO at graph.CONTROL_RT_PRIORITY first: a woken control-path thread then runs at
+    once instead of waiting for the time slice of a busy process (CFS, even at nice -10, let
+    the sample -> servo command latency reach 6-8 ms p99 beside two CPU hogs; FIFO 0.7-1.1
+    ms). The kernel's RT throttling (sched_rt_runtime_us) still leaves the rest of the host
+    5 % of each second should a node spin. Without the right (CAP_SYS_NICE / rtprio limit)
+    nice CONTROL_NICE, else normal priority, with one line saying so. The child's threads
+    inherit it as they start (the call comes before its Python has started any).
+    """
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(graph.CONTROL_RT_PRIORITY))
+        return f'SCHED_FIFO {graph.CONTROL_RT_PRIORITY}'
+    except OSError as error:
+        fifo_error = error.strerror
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, graph.CONTROL_NICE)
+        got = what = f'nice {graph.CONTROL_NICE}'
+    except OSError as error:
+        got, what = '', f'normal priority ({error.strerror})'
+    if not _PRIORITY_NOTED:
+        _PRIORITY_NOTED.append(name)
+        print(
+            f'stack: control-path nodes run at {what}, not SCHED_FIFO {graph.CONTROL_RT_PRIORITY} '
+            f'({fifo_error}); allow real-time priority (limits.conf "rtprio", or CAP_SYS_NICE) '
+            'for prompt brake commands on a busy host',
+            flush=True,
+        )
+    return got
+
+
+class Child:
+    """One node process; its output goes to a log file, warnings and errors to our stdout."""
+
+    def __init__(
+        self,
+        spec: graph.NodeSpec,
+        cmd: list[str],
+        log_path: pathlib.Path,
+        echo: bool,
+        priority: bool = False,
+    ):
+        self.spec = spec
+        self.log_path = log_path
+        self.proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env={**os.environ, 'PYTHONUNBUFFERED': '1'},
+            start_new_session=True,  # our signals reach it only when we forward them
+        )
+        scheduling = ''
+        if priority and spec.name in graph.CONTROL_PATH:
+            scheduling = _raise_priority(self.proc.pid, spec.name)
+        self.problems = 0  # warning/error/fatal lines seen in the output
+        self.health = NodeHealth()  # counts and trips its log reports
+        self._thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
+        self._thread.start()
+        print(
+            f'stack: started {spec.name} (pid {self.proc.pid}{", " if scheduling else ""}'
+            f'{scheduling})',
+            flush=True,
+        )
+
+    def _pump(self, echo: bool):
+        with open(self.log_path, 'wb') as log:
+            for line in self.proc.stdout:
+                log.write(line)
+                log.flush()
+                text = line.decode(errors='replace').rstrip()
+                self.health.feed(text)
+                problem = '[WARN]' in text or '[ERROR]' in text or '[FATAL]' in text
+                if problem:
+                    self.problems += 1
+                if echo or (problem and self.problems <= ECHO_PROBLEMS) or '[FATAL]' in text:
+                    print(f'[{self.spec.name}] {text}', flush=True)
+                elif problem and self.problems == ECHO_PROBLEMS + 1:
+                    print(f'[{self.spec.name}] (further warnings and errors: {self.log_path})')
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(STOP_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                print(f'stack: {self.name} did not exit within {STOP_TIMEOUT:.0f} s; killing it')
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        self._thread.join(5)
+        return self.proc.returncode
+
+
+def stop_in_order(children: list[Child], died: list[tuple[str, int]]) -> dict[str, int]:
+    """Stop every child; returns name -> exit code and adds those that had already exited to
+    ``died``. The sim first (nothing new is produced), the recorder last (it sees everything);
+    device emulators after the drivers, which zero the current through them on exit."""
+    order = sorted(
+        children,
+        key=lambda c: (
+            c.name != 'sim_node',
+            c.name == 'recorder',
+            c.spec.executable.endswith('_emulator'),
+        ),
+    )
+    codes = {}
+    for child in order:
+        was_running = child.running()
+        codes[child.name] = child.stop()
+        if not was_running and child.name not in dict(died):
+            died.append((child.name, codes[child.name]))
+    return codes
+
+
+def report_exits(children, died, codes, log_dir: pathlib.Path) -> dict[str, int]:
+    """Print the children that logged many problems, died early or failed; returns the failed."""
+    for child in children:
+        if child.problems > ECHO_PROBLEMS:
+            print(
+                f'stack: {child.name} logged {child.problems} warnings/errors ({child.log_path})'
+            )
+    for name_, code in died:
+        print(f'stack: {name_} exited early with code {code} (log: {log_dir / (name_ + ".log")})')
+    failed = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+    for name_, code in failed.items():
+        if name_ not in dict(died):
+            print(f'stack: {name_} exited with code {code} (log: {log_dir / (name_ + ".log")})')
+    return failed
