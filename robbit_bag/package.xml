@@ -12,6 +12,7 @@
   <exec_depend>mcap-ros2-support</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>ament_index_python</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>rclpy</test_depend>
   <test_depend>robbit_msgs</test_depend>
