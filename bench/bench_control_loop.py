@@ -63,12 +63,12 @@ class Observer:
     def __init__(self):
         import rclpy
         from rclpy.qos import (
-            DurabilityPolicy,
             QoSProfile,
             ReliabilityPolicy,
             qos_profile_sensor_data,
         )
 
+        from robbit_common.qos import contract_qos
         from robbit_msgs.msg import (
             BrakeEvent,
             EncoderState,
@@ -113,11 +113,7 @@ class Observer:
             BrakeEvent,
             'brake/events',
             self.events.append,
-            QoSProfile(
-                depth=100,
-                reliability=ReliabilityPolicy.RELIABLE,
-                durability=DurabilityPolicy.TRANSIENT_LOCAL,
-            ),
+            contract_qos('brake/events', 100),
         )
         self.node.create_subscription(
             RobotState,

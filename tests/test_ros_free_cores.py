@@ -25,6 +25,7 @@ ROS_GLUE = frozenset(
     {
         'robbit_common.params',
         'robbit_common.polled',
+        'robbit_common.qos',
         'robbit_control.brake_trigger',
         'robbit_control.driver_main',
         'robbit_control.epos2_transport',

@@ -40,6 +40,7 @@ from robbit_common.param_spec import ParamSpec
 from robbit_common.params import RobbitNode
 from robbit_common.polled import PolledGroup, never_dispatched, spin_polled, take_all
 from robbit_common.published import CountedPublishers
+from robbit_common.qos import contract_qos
 from robbit_msgs.msg import BrakeEvent, GaitMetrics, RobotState
 
 SOURCES = ('auto', 'mocap', 'sim')
@@ -134,11 +135,7 @@ class GaitMetricsNode(CountedPublishers, RobbitNode):
             BrakeEvent,
             'brake/events',
             never_dispatched,
-            QoSProfile(
-                depth=100,
-                reliability=QoSReliabilityPolicy.RELIABLE,
-                durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-            ),
+            contract_qos('brake/events', 100),
             callback_group=polled,
         )
         self.create_timer(period, self.publish_metrics)

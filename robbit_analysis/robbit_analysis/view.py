@@ -48,7 +48,6 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter as RosParameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import (
-    QoSDurabilityPolicy,
     QoSHistoryPolicy,
     QoSProfile,
     QoSReliabilityPolicy,
@@ -58,6 +57,7 @@ from robbit_analysis import scene
 from robbit_analysis.metrics import planar_from_pose
 from robbit_common import params as robbit_params
 from robbit_common.param_spec import ParamSpec
+from robbit_common.qos import contract_qos
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, GaitMetrics, MotorState, RobotState
 
 DEFAULT_PORT = 8765
@@ -430,11 +430,7 @@ class ViewNode:
             BrakeEvent,
             'brake/events',
             lambda msg: self.brakes.append(msg),
-            QoSProfile(
-                depth=100,
-                reliability=QoSReliabilityPolicy.RELIABLE,
-                durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-            ),
+            contract_qos('brake/events', 100),
         )
         n.create_subscription(GaitMetrics, 'gait/metrics', lambda m: self.metrics.append(m), 10)
         self.controller = AsyncParameterClient(n, CONTROLLER)

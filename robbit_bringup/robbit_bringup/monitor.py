@@ -20,13 +20,13 @@ class Monitor:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import (
-            DurabilityPolicy,
             QoSProfile,
             ReliabilityPolicy,
         )
         from rosgraph_msgs.msg import Clock
 
         from robbit_common.polled import PolledGroup, never_dispatched, take_all
+        from robbit_common.qos import contract_qos
         from robbit_msgs.msg import BrakeEvent, RobotState
 
         self.context = rclpy.Context()
@@ -53,11 +53,7 @@ class Monitor:
             RobotState, 'sim/state', never_dispatched, latest, callback_group=polled
         )
         self._take_all = take_all
-        events_qos = QoSProfile(
-            depth=100,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
+        events_qos = contract_qos('brake/events', 100)
         self.node.create_subscription(BrakeEvent, 'brake/events', self.events.append, events_qos)
         self._rclpy = rclpy
         self._probes: set[str] = set()

@@ -23,7 +23,6 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from rclpy.qos import (
-    DurabilityPolicy,
     QoSProfile,
     ReliabilityPolicy,
 )
@@ -33,6 +32,7 @@ from robbit_common.heartbeat import ChangeOrHeartbeat
 from robbit_common.params import RobbitNode, check_choices, declare, pending
 from robbit_common.polled import SAMPLE_READER_QOS
 from robbit_common.published import CountedPublishers
+from robbit_common.qos import contract_qos
 from robbit_control.brake_logic import BrakeLogic
 from robbit_control.driver_main import run_driver, safe_steps
 from robbit_control.links import (
@@ -52,9 +52,7 @@ MIN_PULSE_SEPARATION_US = 20
 # Reliable; the writer keeps 100 samples until every reader acked them, so a reader that takes
 # in batches (the recorder) gets every command even at 1 kHz (lockstep).
 COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-EVENT_QOS = QoSProfile(
-    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
+EVENT_QOS = contract_qos('brake/events', 100)
 CYCLE_PARAMETERS = frozenset(
     (
         'torque',

@@ -13,7 +13,6 @@ import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.qos import (
-    DurabilityPolicy,
     QoSProfile,
     ReliabilityPolicy,
     qos_profile_sensor_data,
@@ -22,6 +21,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
 from robbit_common.polled import SAMPLE_READER_QOS
+from robbit_common.qos import contract_qos
 from robbit_common.testing import NS_ARGS, seconds, to_time
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, HwServoCommand, MotorCommand
 
@@ -59,11 +59,7 @@ class Rig:
                 BrakeEvent,
                 'brake/events',
                 self.events.append,
-                QoSProfile(
-                    depth=100,
-                    reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                ),
+                contract_qos('brake/events', 100),
             ),
         ]
         self.enable = node.create_client(SetBool, 'brake_trigger/enable')
