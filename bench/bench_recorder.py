@@ -40,21 +40,18 @@ def publish(seconds: float, factor: float) -> None:
     import rclpy
     from rclpy.duration import Duration
     from rclpy.qos import (
-        QoSDurabilityPolicy,
         QoSProfile,
         QoSReliabilityPolicy,
         qos_profile_sensor_data,
     )
     from rosgraph_msgs.msg import Clock
 
+    from robbit_common.qos import contract_qos
+
     rclpy.init()
     node = rclpy.create_node('bench_publisher', namespace='/robbit')
     reliable = QoSProfile(depth=5000, reliability=QoSReliabilityPolicy.RELIABLE)
-    events = QoSProfile(
-        depth=5000,
-        reliability=QoSReliabilityPolicy.RELIABLE,
-        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-    )
+    events = contract_qos('brake/events', 5000)
     pubs, msgs = {}, {}
     for topic, (type_name, _) in RATES.items():
         pkg, kind, name = type_name.split('/')

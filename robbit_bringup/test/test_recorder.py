@@ -73,13 +73,13 @@ def expected_message(type_name, index):
 def publish_main(argv):
     import rclpy
     from rclpy.qos import (
-        QoSDurabilityPolicy,
         QoSProfile,
         QoSReliabilityPolicy,
         qos_profile_sensor_data,
     )
     from rosgraph_msgs.msg import Clock
 
+    from robbit_common.qos import contract_qos
     from robbit_common.testing import spin_until_stopped
 
     parser = argparse.ArgumentParser()
@@ -93,11 +93,7 @@ def publish_main(argv):
     rclpy.init()
     node = rclpy.create_node('recorder_test_publisher', namespace='/robbit')
     reliable = QoSProfile(depth=1000, reliability=QoSReliabilityPolicy.RELIABLE)
-    events = QoSProfile(
-        depth=1000,
-        reliability=QoSReliabilityPolicy.RELIABLE,
-        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-    )
+    events = contract_qos('brake/events', 1000)
     publishers = {}
     for topic, type_name in TOPICS.items():
         qos = (
