@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from robbit_analysis.sweep import parse_range
+from robbit_analysis.sweep import add_mass_model_argument, parse_range
 from robbit_analysis.theory.fixed_points import FixedPointGrid, fixed_point_grid
 from robbit_analysis.theory.return_map import TORQUE_REFERENCES, MapParams
 
@@ -165,12 +165,7 @@ def build_parser():
         help="side of the gear the torques T* are given on: 'flywheel' (default) or 'motor' "
         '(the flywheel gets gear_ratio x T)',
     )
-    parser.add_argument(
-        '--mass-model',
-        choices=('total', 'body'),
-        default='total',
-        help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
-    )
+    add_mass_model_argument(parser)
     parser.add_argument(
         '--no-classify',
         action='store_true',

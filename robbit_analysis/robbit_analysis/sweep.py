@@ -50,6 +50,16 @@ SWEEP_COLUMNS = (
 )
 
 
+def add_mass_model_argument(parser) -> None:
+    """--mass-model, shared by robbit-sweep and robbit-fixed-points."""
+    parser.add_argument(
+        '--mass-model',
+        choices=('total', 'body'),
+        default='total',
+        help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
+    )
+
+
 def parse_range(text, name):
     """'A' or 'A:B:N' (N >= 1 evenly spaced values from A to B) -> 1-D array."""
     parts = str(text).split(':')
@@ -145,23 +155,27 @@ def simulate_chunk(
     return rows
 
 
+def _msi_params(params, torque, limit, hold_time, release_delay):
+    """The cycle's MsiParams (validated) for the robot ``params`` and one control per robot."""
+    from robbit_control.msi import MsiParams
+
+    return MsiParams(
+        torque=torque,
+        impulse_limit=limit,
+        hold_time=hold_time,
+        release_delay=release_delay,
+        impulse_gain=params.impulse_gain,
+    )
+
+
 def _chunk_reference(params, torque, limit, hold_time, release_delay, steps, window_start):
     """numpy Simulator + MsiCycle, one step at a time: (events, x_start, x_end, airborne)."""
-    from robbit_control.msi import MsiCycle, MsiParams
+    from robbit_control.msi import MsiCycle
     from robbit_sim.physics import Simulator
 
     n = torque.size
     sim = Simulator(params, n, backend='numpy')
-    cycle = MsiCycle(
-        MsiParams(
-            torque=torque,
-            impulse_limit=limit,
-            hold_time=hold_time,
-            release_delay=release_delay,
-            impulse_gain=params.impulse_gain,
-        ),
-        n,
-    )
+    cycle = MsiCycle(_msi_params(params, torque, limit, hold_time, release_delay), n)
     events = [[] for _ in range(n)]
     airborne = np.zeros(n)
     x_start = np.zeros(n)
@@ -182,17 +196,10 @@ def _chunk_reference(params, torque, limit, hold_time, release_delay, steps, win
 
 def _chunk_compiled(params, torque, limit, hold_time, release_delay, steps, window_start):
     """The same run in one call of compiled.msi_chunk: (events, x_start, x_end, airborne)."""
-    from robbit_control.msi import MsiParams
     from robbit_sim.physics import Simulator, compiled
 
     # the reference validates the control the same way (MsiCycle takes MsiParams)
-    MsiParams(
-        torque=torque,
-        impulse_limit=limit,
-        hold_time=hold_time,
-        release_delay=release_delay,
-        impulse_gain=params.impulse_gain,
-    )
+    _msi_params(params, torque, limit, hold_time, release_delay)
     n = torque.size
     if limit.shape != (n,):
         limit = np.ascontiguousarray(np.broadcast_to(limit, (n,)))
@@ -525,12 +532,7 @@ def build_parser():
         help='robots per Simulator batch and per result chunk (default 64)',
     )
     parser.add_argument('--brake-model', choices=('ideal', 'servo'), default='ideal')
-    parser.add_argument(
-        '--mass-model',
-        choices=('total', 'body'),
-        default='total',
-        help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
-    )
+    add_mass_model_argument(parser)
     parser.add_argument(
         '--torque-reference',
         choices=TORQUE_REFERENCES,

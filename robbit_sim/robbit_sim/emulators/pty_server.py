@@ -30,7 +30,18 @@ import tty
 _IDLE_POLL = 0.005
 
 
-class PtyServer:
+class _StartStop:
+    """``with x:`` starts ``x`` and stops it on the way out."""
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+class PtyServer(_StartStop):
     def __init__(
         self,
         core,
@@ -73,13 +84,6 @@ class PtyServer:
             if self.link:
                 with contextlib.suppress(OSError):
                     os.unlink(self.link)
-
-    def __enter__(self):
-        self.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     @property
     def path(self) -> str:
@@ -182,7 +186,7 @@ class PtyServer:
                 time.sleep(_IDLE_POLL / 2)  # nobody has the port open: EIO would spin
 
 
-class PtyDevice:
+class PtyDevice(_StartStop):
     """Base of the device emulators: a protocol core served on a pty by ``self.server``.
 
     Subclasses set ``self.core`` and ``self.server`` (a :class:`PtyServer`); this gives them
@@ -198,13 +202,6 @@ class PtyDevice:
 
     def stop(self) -> None:
         self.server.stop()
-
-    def __enter__(self):
-        self.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     @property
     def port(self) -> str:
