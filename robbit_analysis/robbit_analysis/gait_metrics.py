@@ -23,27 +23,24 @@ Python executor, one non-blocking pass every ``SERVICE_PERIOD`` s.
 from __future__ import annotations
 
 import math
-import signal
-import threading
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.qos import (
     QoSDurabilityPolicy,
     QoSHistoryPolicy,
     QoSProfile,
     QoSReliabilityPolicy,
 )
-from rclpy.signals import SignalHandlerOptions
 
 from robbit_analysis.metrics import CubeParams, OnlineGaitMetrics, planar_from_pose
-from robbit_control import params as robbit_params
-from robbit_control.params import STARTUP_ERRORS, RobbitNode, startup_failed
-from robbit_control.polled import PolledGroup, never_dispatched, spin_polled, take_all
-from robbit_control.published import CountedPublishers
+from robbit_common import params as robbit_params
+from robbit_common.param_spec import ParamSpec
+from robbit_common.params import RobbitNode
+from robbit_common.polled import PolledGroup, never_dispatched, spin_polled, take_all
+from robbit_common.published import CountedPublishers
+from robbit_common.qos import contract_qos
 from robbit_msgs.msg import BrakeEvent, GaitMetrics, RobotState
 
 SOURCES = ('auto', 'mocap', 'sim')
@@ -54,68 +51,67 @@ def _seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+GAIT_METRICS_PARAMETERS = (
+    ParamSpec('window', 10.0, '', 'sliding window of the figures [s]', 0.1, 600.0, True),
+    ParamSpec(
+        'publish_period',
+        1.0,
+        '',
+        'publish period [s] (node clock: sim time with use_sim_time)',
+        0.01,
+        60.0,
+        True,
+    ),
+    ParamSpec(
+        'latency',
+        0.1,
+        '',
+        'the window ends this long before now [s]: samples and brake '
+        'events of one instant come on different topics and may arrive apart',
+        0.0,
+        10.0,
+        True,
+    ),
+    ParamSpec(
+        'source',
+        'auto',
+        '',
+        'trajectory: auto (mocap/pose once it arrives, else sim/state), mocap or sim',
+        read_only=True,
+    ),
+    ParamSpec(
+        'poll_period',
+        0.005,
+        '',
+        'sim/state and mocap/pose are taken in batches this often [s] (wall time)',
+        0.001,
+        0.5,
+        True,
+    ),
+    ParamSpec(
+        'history_depth',
+        1000,
+        '',
+        'subscription history of sim/state and mocap/pose [messages]: '
+        'holds what arrives between two takes (1000: 1 s of 1 kHz states)',
+        read_only=True,
+    ),
+)
+
+
 class GaitMetricsNode(CountedPublishers, RobbitNode):
     """Keeps a sliding window of trajectory and brakes; publishes the figures at 1 Hz."""
 
     def __init__(self) -> None:
         super().__init__('gait_metrics')
         self.add_on_set_parameters_callback(self._validate)
-        window = self.declare_parameter(
-            'window',
-            10.0,
-            ParameterDescriptor(
-                description='sliding window of the figures [s]',
-                floating_point_range=[FloatingPointRange(from_value=0.1, to_value=600.0)],
-                read_only=True,
-            ),
-        ).value
-        period = self.declare_parameter(
-            'publish_period',
-            1.0,
-            ParameterDescriptor(
-                description='publish period [s] (node clock: sim time with use_sim_time)',
-                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
-                read_only=True,
-            ),
-        ).value
-        self.latency = self.declare_parameter(
-            'latency',
-            0.1,
-            ParameterDescriptor(
-                description='the window ends this long before now [s]: samples and brake '
-                'events of one instant come on different topics and may arrive apart',
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
-                read_only=True,
-            ),
-        ).value
-        self.source = self.declare_parameter(
-            'source',
-            'auto',
-            ParameterDescriptor(
-                description='trajectory: auto (mocap/pose once it arrives, else sim/state), '
-                'mocap or sim',
-                read_only=True,
-            ),
-        ).value
-        self.poll_period = self.declare_parameter(
-            'poll_period',
-            0.005,
-            ParameterDescriptor(
-                description='sim/state and mocap/pose are taken in batches this often [s] '
-                '(wall time)',
-                floating_point_range=[FloatingPointRange(from_value=0.001, to_value=0.5)],
-                read_only=True,
-            ),
-        ).value
-        depth = self.declare_parameter(
-            'history_depth',
-            1000,
-            ParameterDescriptor(
-                description='subscription history of sim/state and mocap/pose [messages]: '
-                'holds what arrives between two takes (1000: 1 s of 1 kHz states)',
-                read_only=True,
-            ),
-        ).value
+        values = robbit_params.declare_all(self, GAIT_METRICS_PARAMETERS)
+        window = values['window']
+        period = values['publish_period']
+        self.latency = values['latency']
+        self.source = values['source']
+        self.poll_period = values['poll_period']
+        depth = values['history_depth']
         cube = CubeParams()
         self.mocap = OnlineGaitMetrics(window, cube)
         self.sim = OnlineGaitMetrics(window, cube)
@@ -139,11 +135,7 @@ class GaitMetricsNode(CountedPublishers, RobbitNode):
             BrakeEvent,
             'brake/events',
             never_dispatched,
-            QoSProfile(
-                depth=100,
-                reliability=QoSReliabilityPolicy.RELIABLE,
-                durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-            ),
+            contract_qos('brake/events', 100),
             callback_group=polled,
         )
         self.create_timer(period, self.publish_metrics)
@@ -234,38 +226,17 @@ class GaitMetricsNode(CountedPublishers, RobbitNode):
         self.last = figures
 
 
-# SIGINT/SIGTERM only set this flag (an exception raised from a signal handler inside
-# rclpy's C++ take comes out as a RuntimeError and a traceback instead).
-_STOP = threading.Event()
+def _spin(node, stopped) -> None:
+    spin_polled(node, node.poll_period, node.poll, stopped, SERVICE_PERIOD)
 
 
-def _interrupt(signum, frame):
-    _STOP.set()
+def _log_received(node) -> None:
+    received = ', '.join(f'{t} {n}' for t, n in node.received.items())
+    node.get_logger().info(f'received: {received}')
 
 
 def main(args=None) -> None:
-    try:
-        robbit_params.init('gait_metrics', args, signal_handler_options=SignalHandlerOptions.NO)
-    except STARTUP_ERRORS as error:
-        startup_failed('gait_metrics', error)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node = None
-    try:
-        try:
-            node = GaitMetricsNode()
-            node.check_overrides()
-        except (*STARTUP_ERRORS, ValueError) as error:
-            startup_failed('gait_metrics', error)
-        spin_polled(node, node.poll_period, node.poll, _STOP.is_set, SERVICE_PERIOD)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            received = ', '.join(f'{t} {n}' for t, n in node.received.items())
-            node.get_logger().info(f'received: {received}')
-            node.destroy_node()
-        rclpy.try_shutdown()
+    robbit_params.run_node('gait_metrics', GaitMetricsNode, _spin, args, on_exit=_log_received)
 
 
 if __name__ == '__main__':

@@ -3,8 +3,8 @@
 Every control beta = (T, dzeta_lim) drives one robot of a robbit_sim `Simulator` batch with the
 stack's own control cycle, robbit_control.msi.MsiCycle (the brake_trigger node runs the same
 class with n = 1), under ideal sensing: the cycle sees the exact relative flywheel speed at
-every physics step. After `duration` seconds the last `window` seconds give (DESIGN.md
-section 5): speed = dx/dt of the CoM, impulse_per_distance = sum of brake dzeta / dx,
+every physics step. After `duration` seconds the last `window` seconds give (docs/analysis.md,
+"Definitions"): speed = dx/dt of the CoM, impulse_per_distance = sum of brake dzeta / dx,
 hop_frequency = brakes per second, period = mean brake-to-brake stride, gait = period-1 /
 period-2 / irregular from the last strides (2 % tolerance), first_brake_time, and
 flight_fraction = share of the window's steps without ground contact.
@@ -49,6 +49,16 @@ SWEEP_COLUMNS = (
     'gait',
     'flight_fraction',
 )
+
+
+def add_mass_model_argument(parser) -> None:
+    """--mass-model, shared by robbit-sweep and robbit-fixed-points."""
+    parser.add_argument(
+        '--mass-model',
+        choices=('total', 'body'),
+        default='total',
+        help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
+    )
 
 
 def parse_range(text, name):
@@ -146,23 +156,27 @@ def simulate_chunk(
     return rows
 
 
+def _msi_params(params, torque, limit, hold_time, release_delay):
+    """The cycle's MsiParams (validated) for the robot ``params`` and one control per robot."""
+    from robbit_control.msi import MsiParams
+
+    return MsiParams(
+        torque=torque,
+        impulse_limit=limit,
+        hold_time=hold_time,
+        release_delay=release_delay,
+        impulse_gain=params.impulse_gain,
+    )
+
+
 def _chunk_reference(params, torque, limit, hold_time, release_delay, steps, window_start):
     """numpy Simulator + MsiCycle, one step at a time: (events, x_start, x_end, airborne)."""
-    from robbit_control.msi import MsiCycle, MsiParams
+    from robbit_control.msi import MsiCycle
     from robbit_sim.physics import Simulator
 
     n = torque.size
     sim = Simulator(params, n, backend='numpy')
-    cycle = MsiCycle(
-        MsiParams(
-            torque=torque,
-            impulse_limit=limit,
-            hold_time=hold_time,
-            release_delay=release_delay,
-            impulse_gain=params.impulse_gain,
-        ),
-        n,
-    )
+    cycle = MsiCycle(_msi_params(params, torque, limit, hold_time, release_delay), n)
     events = [[] for _ in range(n)]
     airborne = np.zeros(n)
     x_start = np.zeros(n)
@@ -183,17 +197,10 @@ def _chunk_reference(params, torque, limit, hold_time, release_delay, steps, win
 
 def _chunk_compiled(params, torque, limit, hold_time, release_delay, steps, window_start):
     """The same run in one call of compiled.msi_chunk: (events, x_start, x_end, airborne)."""
-    from robbit_control.msi import MsiParams
     from robbit_sim.physics import Simulator, compiled
 
     # the reference validates the control the same way (MsiCycle takes MsiParams)
-    MsiParams(
-        torque=torque,
-        impulse_limit=limit,
-        hold_time=hold_time,
-        release_delay=release_delay,
-        impulse_gain=params.impulse_gain,
-    )
+    _msi_params(params, torque, limit, hold_time, release_delay)
     n = torque.size
     if limit.shape != (n,):
         limit = np.ascontiguousarray(np.broadcast_to(limit, (n,)))
@@ -543,12 +550,7 @@ def build_parser():
         help='robots per Simulator batch and per result chunk (default 64)',
     )
     parser.add_argument('--brake-model', choices=('ideal', 'servo'), default='ideal')
-    parser.add_argument(
-        '--mass-model',
-        choices=('total', 'body'),
-        default='total',
-        help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
-    )
+    add_mass_model_argument(parser)
     parser.add_argument(
         '--torque-reference',
         choices=TORQUE_REFERENCES,
