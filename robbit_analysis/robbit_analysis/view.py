@@ -61,6 +61,7 @@ from robbit_common.qos import contract_qos
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, GaitMetrics, MotorState, RobotState
 
 DEFAULT_PORT = 8765
+PARAM_RETRY = 2.0  # [s] wall time before an unanswered parameter request is sent again
 CONTROLLER = 'brake_trigger'
 TUNABLE = ('torque', 'impulse_limit')  # brake_trigger parameters offered to the viewer
 SET_TIMEOUT = 2.0  # [s] wall, for brake_trigger's answer to a parameter set
@@ -438,6 +439,7 @@ class ViewNode:
         self.param_values: dict[str, float] = {}  # name on the viewer side -> value
         self._param_future = None
         self._next_param_poll = 0.0
+        self._param_sent = 0.0
 
         self.trail: deque = deque()  # (t ns, x, y)
         self.frames = 0
@@ -506,9 +508,16 @@ class ViewNode:
         """Fetch brake_trigger's torque/impulse_limit once it answers (no waiting)."""
         if self.param_values.keys() >= {self._viewer_name(p) for p in TUNABLE}:
             return
-        if self._param_future is not None:
-            if not self._param_future.done():
+        now = time.monotonic()
+        if self._param_future is not None and not self._param_future.done():
+            # A reply can be lost while the service's reply endpoints are still matching:
+            # ask again after PARAM_RETRY s instead of waiting for it forever.
+            if now < self._param_sent + PARAM_RETRY:
                 return
+            self._param_future.cancel()
+            self._param_future = None
+            self._next_param_poll = 0.0
+        if self._param_future is not None:
             result = self._param_future.result()
             self._param_future = None
             if result is not None and len(result.values) == len(TUNABLE):
@@ -519,9 +528,9 @@ class ViewNode:
                 self.param_values.update(values)
                 self._publish_parameters(values)
                 return
-        now = time.monotonic()
         if now >= self._next_param_poll and self.controller.services_are_ready():
             self._param_future = self.controller.get_parameters(list(TUNABLE))
+            self._param_sent = now
         self._next_param_poll = now + 1.0
 
     def current_parameters(self, names=()):
