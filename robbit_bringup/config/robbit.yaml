@@ -144,6 +144,14 @@
     torque_reference: flywheel    # flywheel | motor
     gear_ratio: 2.4
     max_relative_speed: 187.0     # [rad/s]
+    trigger: compensated          # compensated (brake ahead, impulse at the lock = limit) | plain
+    # trigger compensated only (docs/control.md, "Compensated trigger"):
+    servo_travel_time: 0.057      # [s] plate travel = sim servo 100 us * 0.18 deg/us / 315.8 deg/s
+    servo_frame_period: 0.02      # [s] = sim servo.frame_period; phase learnt from each lock
+    servo_latency: 0.002          # [s] brake command sample -> servo (lockstep: 2 periods)
+    encoder_delay: 0.0025         # [s] half the sim epos2.velocity_window
+    torque_delay: 0.0025          # [s] setpoint sample -> torque (2 periods + current loop)
+    ramp_window: 0.015            # [s] least-squares ramp of omega_rel
     servo_engage_us: 1600         # [us] = sim servo.engage_pulse_us
     servo_release_us: 1500        # [us] = sim servo.release_pulse_us
     servo_link: topic             # topic: hw/servo/command | serial (Arduino line protocol)
