@@ -161,9 +161,9 @@ def build_parser():
     parser.add_argument(
         '--torque-reference',
         choices=TORQUE_REFERENCES,
-        default='flywheel',
-        help="side of the gear the torques T* are given on: 'flywheel' (default) or 'motor' "
-        '(the flywheel gets gear_ratio x T)',
+        default='motor',
+        help="side of the gear the torques T* are given on: 'motor' (default, the flywheel "
+        "gets gear_ratio x T; docs/fidelity.md) or 'flywheel'",
     )
     parser.add_argument(
         '--mass-model',

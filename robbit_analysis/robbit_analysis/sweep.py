@@ -91,14 +91,14 @@ def simulate_chunk(
     release_delay=0.05,
     return_events=False,
     backend='numba',
-    torque_reference='flywheel',
+    torque_reference='motor',
 ):
     """Run one batch of controls from rest; returns a list of row dicts (SWEEP_COLUMNS).
 
-    torque [N*m] on the side of torque_reference ('flywheel', or 'motor': the flywheel gets
-    gear_ratio * T, as robbit_control.motor converts it), impulse_limit [N*m*s]: equal-length
-    1-D arrays; duration, window [s]; robot: RobotParams field dict. With return_events,
-    also the brake (time, x, dzeta) lists per robot. backend 'numba' (default) runs the whole
+    torque [N*m] on the side of torque_reference ('motor', the default: the flywheel gets
+    gear_ratio * T, as robbit_control.motor converts it; or 'flywheel'), impulse_limit
+    [N*m*s]: equal-length 1-D arrays; duration, window [s]; robot: RobotParams field dict.
+    With return_events, also the brake (time, x, dzeta) lists per robot. backend 'numba' (default) runs the whole
     chunk, physics and the MSI cycle, in one compiled call
     (robbit_sim.physics.compiled.msi_chunk); 'numpy' is the reference: the numpy Simulator
     stepped with robbit_control.msi.MsiCycle. Both give the same rows.
@@ -302,7 +302,7 @@ def run_sweep(
     hold_time=0.1,
     release_delay=0.05,
     backend='numba',
-    torque_reference='flywheel',
+    torque_reference='motor',
 ):
     """Simulate every control (paired 1-D arrays) and write DIR/sweep.csv; returns
     (rows, computed chunk indices). extra: dict of per-control columns carried along
@@ -534,9 +534,9 @@ def build_parser():
     parser.add_argument(
         '--torque-reference',
         choices=TORQUE_REFERENCES,
-        default='flywheel',
-        help="side of the gear --torque is given on: 'flywheel' (default) or 'motor' "
-        '(the flywheel gets gear_ratio x T)',
+        default='motor',
+        help="side of the gear --torque is given on: 'motor' (default, the flywheel gets "
+        "gear_ratio x T; docs/fidelity.md) or 'flywheel'",
     )
     parser.add_argument(
         '--backend',

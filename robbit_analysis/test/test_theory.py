@@ -27,7 +27,8 @@ from robbit_analysis.theory.return_map import (
 )
 from robbit_analysis.theory.stability import fixed_point_stability
 
-P = MapParams.default()
+# the theory's torque T acts on the flywheel (paper II-C): the map in that reading
+P = MapParams.default(torque_reference='flywheel')
 # Take-off states (angle [rad], energy [J]) with stable fixed points inside Table I's control
 # ranges (found by the grid; the tests check the properties, not these numbers).
 STATES = np.array([[-0.5, 0.3], [-1.1, 0.8], [-0.6, 0.9]])

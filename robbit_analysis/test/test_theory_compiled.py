@@ -21,7 +21,8 @@ from robbit_analysis.theory.fixed_points import (
 from robbit_analysis.theory.return_map import MapParams, angle_section_map, return_map
 from robbit_analysis.theory.stability import classify_unstable, fixed_point_stability
 
-P = MapParams.default()
+# the theory's torque T acts on the flywheel (paper II-C): the map in that reading
+P = MapParams.default(torque_reference='flywheel')
 # the take-off states of test_theory.py
 STATES = np.array([[-0.5, 0.3], [-1.1, 0.8], [-0.6, 0.9]])
 

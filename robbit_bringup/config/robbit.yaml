@@ -1,7 +1,8 @@
 # Every parameter of every Robbit node, in one file (ros2 --params-file format).
 # `ros2 run robbit_bringup stack` and `ros2 launch robbit_bringup robbit_sim.launch.py` pass it
 # to every node; each node's own defaults (and ranges) are declared in its code and listed in
-# its package's config/*.yaml. Nodes run in the /robbit namespace.
+# its package's config/*.yaml. Nodes run in the /robbit namespace. Torques are motor-side
+# (torque_reference: motor, the reading docs/fidelity.md chose from the paper's evidence).
 
 /robbit/recorder:
   ros__parameters:
@@ -124,7 +125,7 @@
     torque_constant: 0.0534       # [N*m/A], motor side
     counts_per_revolution: 2000   # [counts/motor rev] = sim epos2.counts_per_revolution
     motor_direction: 1            # +1 | -1
-    torque_reference: flywheel    # flywheel | motor (side of torque_limit)
+    torque_reference: motor       # motor | flywheel (side of torque_limit; docs/fidelity.md)
     torque_limit: 0.5             # [N*m]
     current_limit: 5.0            # [A]
     watchdog_timeout: 0.05        # [s]
@@ -141,7 +142,7 @@
     release_delay: 0.08           # [s], <= hold_time, > servo close time
     inertia_body: 0.003           # I_S [kg*m^2] = sim physics.body_inertia
     inertia_flywheel: 0.0015      # I_R [kg*m^2] = sim physics.flywheel_inertia
-    torque_reference: flywheel    # flywheel | motor
+    torque_reference: motor       # motor (T at the motor, x2.4 at the flywheel) | flywheel
     gear_ratio: 2.4
     max_relative_speed: 187.0     # [rad/s]
     trigger: compensated          # compensated (brake ahead, impulse at the lock = limit) | plain

@@ -10,7 +10,7 @@
     release_delay: 0.08           # brake command -> release [s], <= hold_time, > servo close time (57 ms + 20 ms frame)
     inertia_body: 0.003           # I_S [kg*m^2]
     inertia_flywheel: 0.0015      # I_R [kg*m^2]
-    torque_reference: flywheel    # flywheel | motor
+    torque_reference: motor       # motor (x gear_ratio at the flywheel) | flywheel
     gear_ratio: 2.4               # used with torque_reference motor (read-only)
     max_relative_speed: 187.0     # [rad/s]; impulse limits needing more are rejected
     trigger: compensated          # compensated | plain (the paper's trigger) (read-only)

@@ -180,7 +180,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'torque_reference',
-            'flywheel',
+            'motor',
             'side of the gear torque is given on',
             choices=TORQUE_REFERENCES,
         )

@@ -48,9 +48,10 @@ LOCK_DROP = 0.5
 FRAME_GUARD = 0.25
 # The brake goes out for the first lock the full torque would reach the trigger speed this
 # long before [s]: headroom for the steering torque (the ramp is extrapolated over ~80 ms).
-ARM_MARGIN = 0.02
-# The steering torque aims to have ω_rel on course this share of the time left.
-STEER_GAIN = 2.0
+ARM_MARGIN = 0.03
+# The steering torque makes up what the lock lacks in this fraction of the time left (1/3):
+# early, so that the last samples only trim.
+STEER_GAIN = 3.0
 # Samples of commanded torque kept (the delays above must lie within them).
 HISTORY = 32
 # A sample this share of the trigger speed off the fitted ramp is a step (a touchdown impact):

@@ -18,8 +18,9 @@ the flywheel's relative speed at the impulse limit. One cycle for a control beta
 
 Modelling decisions shared with robbit_sim (DESIGN.md section 2): translational mass is
 RobotParams.mass (mass_model), flywheel axis at the centre of mass, torque T on the side of
-`torque_reference` ('flywheel': T acts on the flywheel; 'motor': T is the motor torque and the
-flywheel gets gear_ratio * T, as the motor driver converts it; every torque in and out of the
+`torque_reference` ('motor', the default, docs/fidelity.md: T is the motor torque and the
+flywheel gets gear_ratio * T, as the motor driver converts it; 'flywheel': T acts on the
+flywheel; every torque in and out of the
 map and the fixed-point search is on that side), torque held at zero for `hold_time` after
 the brake and *not* gated by contact (so a long flight already charges the flywheel;
 `torque_gating='contact'` gives the paper's idealised "torque from touchdown" instead).
@@ -87,8 +88,8 @@ class MapParams:
     the map itself is no-slip); hold_time: torque off after the brake [s]; torque_gating
     'hold' (sim and stack) or 'contact' (torque from touchdown, paper's idealisation);
     step: RK4 step in stance [s]; max_stance_time [s]; flight_samples: gap samples used to
-    bracket the first touchdown root; torque_reference 'flywheel' or 'motor' (the side the
-    map's torques are given on) with gear_ratio (motor turns per flywheel turn).
+    bracket the first touchdown root; torque_reference 'motor' (default) or 'flywheel' (the
+    side the map's torques are given on) with gear_ratio (motor turns per flywheel turn).
     """
 
     radius: float = 0.2
@@ -103,7 +104,7 @@ class MapParams:
     step: float = 1e-3
     max_stance_time: float = 5.0
     flight_samples: int = 64
-    torque_reference: str = 'flywheel'
+    torque_reference: str = 'motor'
     gear_ratio: float = 2.4
 
     def __post_init__(self):
@@ -141,7 +142,7 @@ class MapParams:
 
         Uses robot.mass (which follows mass_model) and robot.gear_ratio; the torque side is
         not a physics parameter (the stack's nodes carry it), so pass torque_reference as an
-        override ('flywheel' by default).
+        override ('motor' by default).
         """
         values = dict(
             radius=float(robot.radius),
