@@ -98,8 +98,8 @@ def simulate_chunk(
     torque [N*m] on the side of torque_reference ('motor', the default: the flywheel gets
     gear_ratio * T, as robbit_control.motor converts it; or 'flywheel'), impulse_limit
     [N*m*s]: equal-length 1-D arrays; duration, window [s]; robot: RobotParams field dict.
-    With return_events, also the brake (time, x, dzeta) lists per robot. backend 'numba' (default) runs the whole
-    chunk, physics and the MSI cycle, in one compiled call
+    With return_events, also the brake (time, x, dzeta) lists per robot. backend 'numba'
+    (default) runs the whole chunk, physics and the MSI cycle, in one compiled call
     (robbit_sim.physics.compiled.msi_chunk); 'numpy' is the reference: the numpy Simulator
     stepped with robbit_control.msi.MsiCycle. Both give the same rows.
     """

@@ -128,7 +128,11 @@ def test_clis_take_the_readings(tmp_path, capsys):
     )
     text = (out / 'sweep.csv').read_text()
     ref = sweep.simulate_chunk(
-        np.array([GEAR * 0.1]), np.array([0.059]), 2.0, 1.0, robot={'mass_model': 'body'},
+        np.array([GEAR * 0.1]),
+        np.array([0.059]),
+        2.0,
+        1.0,
+        robot={'mass_model': 'body'},
         torque_reference='flywheel',
     )[0]
     assert repr(ref['speed']) in text
