@@ -149,9 +149,10 @@
     # trigger compensated only (docs/control.md, "Compensated trigger"):
     servo_travel_time: 0.057      # [s] plate travel = sim servo 100 us * 0.18 deg/us / 315.8 deg/s
     servo_frame_period: 0.02      # [s] = sim servo.frame_period; phase learnt from each lock
-    servo_latency: 0.002          # [s] brake command sample -> servo (lockstep: 2 periods)
+    servo_latency: 0.002          # [s] brake command sample -> servo (realtime ~1-2 ms; lockstep
+                                  # lockstep_command_delay periods, 4 ms: a few ms off is harmless)
     encoder_delay: 0.0025         # [s] half the sim epos2.velocity_window
-    torque_delay: 0.0025          # [s] setpoint sample -> torque (2 periods + current loop)
+    torque_delay: 0.0025          # [s] setpoint sample -> torque (transport + 0.5 ms current loop)
     ramp_window: 0.015            # [s] least-squares ramp of omega_rel
     servo_engage_us: 1600         # [us] = sim servo.engage_pulse_us
     servo_release_us: 1500        # [us] = sim servo.release_pulse_us

@@ -224,8 +224,8 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             self,
             'servo_latency',
             0.002,
-            'compensated: brake command sample -> pulse width at the servo [s] (lockstep: 2 '
-            'periods)',
+            'compensated: brake command sample -> pulse width at the servo [s] (realtime graph '
+            '~1-2 ms; a few ms off changes the lock impulse by < 0.5 %)',
             low=0.0,
             high=0.5,
         )
@@ -242,8 +242,8 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             self,
             'torque_delay',
             0.0025,
-            'compensated: setpoint sample -> torque at the flywheel [s] (lockstep 2 periods + '
-            'the EPOS2 current loop)',
+            'compensated: setpoint sample -> torque at the flywheel [s] (transport + the EPOS2 '
+            '0.5 ms current loop)',
             low=0.0,
             high=0.5,
         )
