@@ -15,6 +15,10 @@ project's reader:
     source ros2_ws/activate.sh; export ROS_DOMAIN_ID=<yours>
     python bench/bench_lock_impulse.py [--duration 20] [--pacing lockstep realtime]
         [--trigger plain compensated] [-p NODE:NAME:=VALUE ...]
+
+`--emulate DELAY...` runs no ROS: robbit_sim's SimulatedHardware (physics, EPOS2 and servo
+models as the sim node builds them) and the trigger's cycle in one loop, with the lockstep
+contract's command delay of DELAY periods, for both torque readings (a few seconds).
 """
 
 from __future__ import annotations
@@ -74,6 +78,44 @@ def summarise(locks: dict, limit: float) -> dict:
     }
 
 
+def emulate(trigger, reference, delay, duration, limit, torque=0.16, gear=2.4, kt=0.0534):
+    """Lock impulse errors of a ROS-free lockstep loop: the controller answers sample k and
+    its current and pulse apply at boundary k + delay, as sim_node's lockstep pacing."""
+    import collections
+    import math
+
+    from robbit_control.lock_prediction import CompensationParams, make_cycle
+    from robbit_control.msi import MsiParams, impulse_gain
+    from robbit_sim.hardware import build_hardware
+    from robbit_sim.sim_params import SIM_SPECS, defaults
+
+    hw = build_hardware(defaults(SIM_SPECS))
+    gain = impulse_gain(3e-3, 1.5e-3)
+    flywheel = torque * (gear if reference == 'motor' else 1.0)
+    cycle = make_cycle(
+        trigger, MsiParams(flywheel, limit, impulse_gain=gain), CompensationParams()
+    )
+    pending = collections.deque()
+    impulses, hops, was_locked, last_speed = [], 0, False, 0.0
+    for k in range(round(duration / 1e-3)):
+        _, rpm, _, _ = hw.feedback()
+        out = cycle.update(k * 1e-3, rpm * 2.0 * math.pi / 60.0 / gear)
+        hops += bool(out.triggered[0])
+        pulse = 1600.0 if out.brake[0] else 1500.0
+        pending.append((k + delay, float(out.torque[0]) / (gear * kt) * 1e3, pulse))
+        while pending and pending[0][0] <= k:
+            _, current_ma, pulse_us = pending.popleft()
+            hw.command_current(current_ma)
+            hw.command_pulse(pulse_us)
+        state = hw.state()
+        if state.brake_locked and not was_locked:
+            impulses.append(gain * abs(last_speed))
+        was_locked, last_speed = state.brake_locked, state.flywheel_velocity
+        hw.advance()
+    errors = (np.array(impulses[SKIP_HOPS:]) - limit) / limit
+    return errors, hops
+
+
 def run_stack(out, name, pacing, trigger, duration, params) -> dict:
     cmd = [
         'robbit-stack',
@@ -105,7 +147,20 @@ def main() -> None:
     parser.add_argument('--limit', type=float, default=0.059, help='impulse_limit [N*m*s]')
     parser.add_argument('--gain', type=float, default=3e-3 * 1.5e-3 / 4.5e-3, help='[kg*m^2]')
     parser.add_argument('--out', type=pathlib.Path, default=pathlib.Path('/tmp/bench_lock'))
+    parser.add_argument('--emulate', type=int, nargs='+', metavar='DELAY', help='no ROS')
     args = parser.parse_args()
+    if args.emulate:
+        for delay in args.emulate:
+            for reference in ('flywheel', 'motor'):
+                for trigger in args.trigger:
+                    e, hops = emulate(trigger, reference, delay, args.duration, args.limit)
+                    print(
+                        f'emulated lockstep, delay {delay}, {reference:8s} {trigger:12s} lock '
+                        f'impulse error median {np.median(e):+.2%}, range {e.min():+.2%} .. '
+                        f'{e.max():+.2%} (n {e.size}); {hops} hops',
+                        flush=True,
+                    )
+        return
     if 'ROS_DOMAIN_ID' not in os.environ:
         sys.exit('export a ROS_DOMAIN_ID of your own first (others run on this host)')
     args.out.mkdir(parents=True, exist_ok=True)
