@@ -123,7 +123,8 @@ def trajectories(mass_model, references, duration=20.0):
             brakes[i].append(sim.t)
         sim.step(out.torque, out.brake)
         if k % every == every - 1:
-            trace[k // every] = sim.t, sim.q[:, 0], sim.q[:, 1], sim.q[:, 2]
+            row = trace[k // every]
+            row[0], row[1], row[2], row[3] = sim.t, sim.q[:, 0], sim.q[:, 1], sim.q[:, 2]
     return trace, [np.array(b) for b in brakes]
 
 
