@@ -113,7 +113,7 @@ def rig(ros_processes, test_node):
         'robbit_control',
         'motor_driver',
         NS_ARGS,
-        params={'use_sim_time': True, 'command_heartbeat': 0.0},
+        params={'use_sim_time': True, 'command_heartbeat': 0.0, 'torque_reference': 'flywheel'},
     )
     rig.connect()
     rig.step()
@@ -127,7 +127,7 @@ def test_current_goes_out_on_change_and_with_the_heartbeat(ros_processes, test_n
         'robbit_control',
         'motor_driver',
         NS_ARGS,
-        params={'use_sim_time': True, 'command_heartbeat': 0.02},
+        params={'use_sim_time': True, 'command_heartbeat': 0.02, 'torque_reference': 'flywheel'},
     )
     rig.connect()
     rig.step()
