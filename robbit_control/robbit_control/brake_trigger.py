@@ -11,15 +11,20 @@ The setpoint goes out when it changes and otherwise every ``setpoint_heartbeat``
 (:mod:`robbit_control.heartbeat`), so motor_driver's watchdog sees a live stream at a fraction of
 the encoder rate; ``setpoint_heartbeat: 0`` answers every sample (lockstep pacing needs that).
 
-Safety: when no encoder sample came for ``encoder_timeout`` (sim time), the torque goes to
-zero and the brake to ``stale_brake`` (default release: with no speed reading a lock would
-throw an unknown impulse) until samples return; the cycle then restarts with a fresh stance.
+Safety: when no encoder sample came for ``encoder_timeout`` (sim time), or the sim time of the
+last sample has not moved for ``encoder_wall_timeout`` of wall time (the clock stopped), the
+torque goes to zero and the brake to ``stale_brake`` (default release: with no speed reading a
+lock would throw an unknown impulse) until samples return; the cycle then restarts with a fresh
+stance (discharging first when the flywheel is already past the trigger speed: msi.py).
 ``~/enable`` (std_srvs/SetBool) stops and restarts the cycle.
 """
 
 from __future__ import annotations
 
+import time
+
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -39,7 +44,7 @@ from robbit_control.links import (
     make_servo_link,
     unused_parameters,
 )
-from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
+from robbit_control.motor import TORQUE_REFERENCES, StallWatch, flywheel_torque
 from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
 from robbit_control.params import RobbitNode, check_choices, declare, pending
 from robbit_control.polled import SAMPLE_READER_QOS
@@ -106,6 +111,12 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self.create_service(SetBool, '~/enable', self._on_enable)
         # Staleness in sim time: a node-clock timer (DDS deadlines count wall time).
         self.create_timer(max(0.001, value('encoder_timeout').value / 4.0), self._check_encoder)
+        # ... and in wall time, which still runs when the clock stops (10 Hz, no per-sample work)
+        self._wall_watch = StallWatch(value('encoder_wall_timeout').value)
+        self._stale_clock = None  # sim time when the wall-time check found the encoder stale
+        self.create_timer(
+            0.1, self._check_encoder_wall, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.add_post_set_parameters_callback(self._apply_parameters)
         p = self.cycle.params
         self.get_logger().info(
@@ -220,6 +231,15 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         )
         declare(
             self,
+            'encoder_wall_timeout',
+            0.5,
+            'the same in wall time: the sim time of the last sample has not moved for this long '
+            '(the clock or the samples stopped) [s, wall time]; 0: off (lockstep)',
+            low=0.0,
+            high=60.0,
+        )
+        declare(
+            self,
             'stale_brake',
             'release',
             'brake state while the encoder is stale',
@@ -302,6 +322,8 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
                 self._set_enabled(bool(param.value), 'parameter enabled')
         if names & CYCLE_PARAMETERS:
             self.cycle.params = self._msi_params()
+        if 'encoder_wall_timeout' in names:
+            self._wall_watch.timeout = self.get_parameter('encoder_wall_timeout').value
         if 'setpoint_heartbeat' in names:
             self._setpoint_due.heartbeat = self.get_parameter('setpoint_heartbeat').value
         if names & {'servo_engage_us', 'servo_release_us'}:
@@ -348,6 +370,8 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             stamp = self.get_clock().now().to_msg()
         self._last_sample = now
         if self._stale:
+            if now == self._stale_clock:
+                return  # the clock has not moved since the wall-time check: still stale
             self._stale = False
             self.cycle.reset(keep_hops=True)
             self.get_logger().info('encoder samples are back: cycle restarts (charging)')
@@ -382,12 +406,23 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         now = self._now()
         if now - self._last_sample <= self.get_parameter('encoder_timeout').value:
             return
+        self._go_stale(f'no sample for {now - self._last_sample:.3f} s')
+
+    def _check_encoder_wall(self) -> None:
+        watch = self._wall_watch
+        if watch.check(self._last_sample, time.monotonic()):
+            self._stale_clock = self._now()
+            self._go_stale(
+                f'no new sample in {watch.timeout:g} s of wall time (sim time '
+                f'{self._stale_clock:.3f} s: the clock or the encoder stopped)'
+            )
+
+    def _go_stale(self, why: str) -> None:
         stamp = self.get_clock().now().to_msg()
         if not self._stale:
             self._stale = True
             self.get_logger().error(
-                f'encoder stale: no sample for {now - self._last_sample:.3f} s; torque 0, '
-                f'brake {self.get_parameter("stale_brake").value}'
+                f'encoder stale: {why}; torque 0, brake {self.get_parameter("stale_brake").value}'
             )
         safe_brake = self.get_parameter('stale_brake').value == 'engage'
         if self._brake != safe_brake:

@@ -126,7 +126,13 @@ class Rig:
 
 def start(ros_processes, **params):
     # a setpoint for every sample (the lockstep contract): the rig steps sample by sample
-    params = {'use_sim_time': True, 'setpoint_heartbeat': 0.0, **params}
+    # the rig's clock waits on the test (lockstep): wall-time staleness off unless asked for
+    params = {
+        'use_sim_time': True,
+        'setpoint_heartbeat': 0.0,
+        'encoder_wall_timeout': 0.0,
+        **params,
+    }
     return ros_processes('robbit_control', 'brake_trigger', NS_ARGS, params=params)
 
 
