@@ -12,6 +12,7 @@ code, and prints a summary of the run.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -34,6 +35,8 @@ from robbit_bringup.health import NodeHealth, format_health, run_health
 STOP_TIMEOUT = 10.0  # s of wall time a child gets to exit after SIGINT before SIGKILL
 CONNECT_TIMEOUT = 30.0  # s of wall time for discovery of the whole graph
 ECHO_PROBLEMS = 5  # warning/error lines of a child echoed to our stdout (all are in its log)
+DOMAIN_LISTEN = 1.0  # s of wall time the stack listens for another graph before it starts
+GRAPH_CHECK_PERIOD = 0.5  # s of wall time between two looks for a second /clock during a run
 
 
 class StackError(RuntimeError):
@@ -164,9 +167,14 @@ class Monitor:
         )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        from robbit_analysis.metrics import is_reset_jump
+
+        self._is_reset_jump = is_reset_jump
         self.sim_time = None
         self.first_state = None
         self.last_state = None
+        self._segment_start = None
+        self.segments: list[tuple] = []  # (first, last) state of each segment ended by a reset
         self.events = []
         # The stack only needs the latest clock and state: best effort with a depth of 1, so
         # DDS drops what came in between two polls and this process does not compete with
@@ -216,9 +224,33 @@ class Monitor:
         self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
 
     def _on_state(self, msg):
+        last = self.last_state
         if self.first_state is None:
-            self.first_state = msg
+            self.first_state = self._segment_start = msg
+        elif self._is_reset(last, msg):
+            self.segments.append((self._segment_start, last))
+            self._segment_start = msg
         self.last_state = msg
+
+    def _is_reset(self, last, msg) -> bool:
+        """sim ~/reset between two polled states: back at the start pose at rest (exactly:
+        the sim's reset state), or x jumped farther than the robot rolls."""
+        first = self.first_state
+        at_start = (
+            msg.x == first.x
+            and msg.x_dot == 0.0
+            and msg.phi_dot == 0.0
+            and msg.flywheel_velocity == 0.0
+            and last.x != msg.x
+        )
+        dt = _seconds(msg.header.stamp) - _seconds(last.header.stamp)
+        return at_start or bool(self._is_reset_jump(msg.x - last.x, dt))
+
+    def run_segments(self) -> list[tuple]:
+        """(first, last) polled state of each part of the run between resets."""
+        if self.first_state is None:
+            return []
+        return [*self.segments, (self._segment_start, self.last_state)]
 
     def spin_once(self, timeout=0.05):
         """Wait `timeout` s, then handle what is ready (the latest sample of each stream)."""
@@ -251,6 +283,25 @@ class Monitor:
             *self._probes,
         }
 
+    def other_graph(self) -> list[str]:
+        """What in this ROS domain belongs to another Robbit graph: /clock publishers, nodes
+        in our namespace other than this one (empty when the domain is ours alone)."""
+        found = []
+        clocks = self.node.count_publishers('/clock')
+        if clocks:
+            found.append(f'/clock published by {clocks} node(s)')
+        names = sorted(
+            f'{ns.rstrip("/")}/{name}'
+            for name, ns in self.node.get_node_names_and_namespaces()
+            if ns == graph.NAMESPACE and name != self.node.get_name()
+        )
+        if names:
+            shown = ', '.join(names[:4]) + (
+                f' and {len(names) - 4} more' if len(names) > 4 else ''
+            )
+            found.append(f'nodes {shown}')
+        return found
+
     def call_trigger(self, service: str, timeout: float = 2.0) -> bool | None:
         """Call a std_srvs/Trigger service if it exists; None when there is no such service."""
         from std_srvs.srv import Trigger
@@ -273,11 +324,15 @@ class Monitor:
         self._rclpy.try_shutdown(context=self.context)
 
 
+def _seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 def summarize(monitor: Monitor, sim_seconds: float, wall_seconds: float) -> dict:
     events = sorted(monitor.events, key=lambda e: e.hop)
-    distance = 0.0
-    if monitor.first_state is not None and monitor.last_state is not None:
-        distance = monitor.last_state.x - monitor.first_state.x
+    # travel within each segment between ~/resets, never across a reset's jump back to the start
+    segments = [b.x - a.x for a, b in monitor.run_segments()]
+    distance = sum(segments)
     impulses = [e.impulse for e in events]
     return {
         'sim_time': sim_seconds,
@@ -285,6 +340,7 @@ def summarize(monitor: Monitor, sim_seconds: float, wall_seconds: float) -> dict
         'realtime_factor': sim_seconds / wall_seconds if wall_seconds > 0 else math.nan,
         'hops': len(events),
         'distance': distance,
+        'segment_distances': segments,
         'average_speed': distance / sim_seconds if sim_seconds > 0 else math.nan,
         'mean_impulse_per_hop': sum(impulses) / len(impulses) if impulses else math.nan,
         'first_brake_time': (
@@ -302,6 +358,13 @@ def format_summary(summary: dict) -> str:
         f'  hops {summary["hops"]}, distance {summary["distance"]:.3f} m, '
         f'average speed {summary["average_speed"]:.3f} m/s, '
         f'mean dzeta per hop {summary["mean_impulse_per_hop"]:.4f} N*m*s'
+    ) + (
+        f'\n  split at {len(summary["segment_distances"]) - 1} ~/reset(s): distance = travel '
+        'within the segments ('
+        + ', '.join(f'{d:.3f}' for d in summary['segment_distances'])
+        + ' m), not last x - first x'
+        if len(summary.get('segment_distances', ())) > 1
+        else ''
     )
 
 
@@ -436,12 +499,19 @@ def run(args) -> int:
     # the graph runs flat out and a recorder of lower priority would fall behind.
     priority = args.pacing == 'realtime'
     monitor = Monitor()
+    try:
+        _refuse_shared_domain(monitor, stop_requested)
+    except StackError:
+        monitor.close()
+        _remove_if_empty(log_dir)
+        raise
     if args.hardware == 'emulated':
         _probe_serial_links(monitor)
     children: list[Child] = []
     died: list[tuple[str, int]] = []
     summary = None
     sim_start = None
+    graph_fault = ''
     bag_existed = bag is not None and bag.exists()
     try:
         sim = nodes[-1]
@@ -475,6 +545,7 @@ def run(args) -> int:
         )
         wall_start, sim_start = None, None
         next_report = 5.0
+        next_graph_check = time.monotonic() + GRAPH_CHECK_PERIOD
         while not stop_requested.is_set():
             monitor.spin_once()
             for child in children:
@@ -482,6 +553,17 @@ def run(args) -> int:
                     died.append((child.name, child.proc.returncode))
             if died:
                 break
+            if time.monotonic() > next_graph_check:
+                next_graph_check = time.monotonic() + GRAPH_CHECK_PERIOD
+                clocks = monitor.node.count_publishers('/clock')
+                if clocks > 1:
+                    graph_fault = (
+                        f'{clocks} /clock publishers in ROS_DOMAIN_ID {_domain()}: another graph '
+                        'joined this domain and its clock mixes with ours; the run stops here '
+                        '(the bag holds everything up to now)'
+                    )
+                    print(f'stack: ERROR: {graph_fault}', flush=True)
+                    break
             if monitor.sim_time is None:
                 continue
             if sim_start is None:
@@ -533,13 +615,48 @@ def run(args) -> int:
     if summary is not None:
         summary.update({'bag': str(bag) if bag else None, 'logs': str(log_dir)})
         summary['health'] = run_health({c.name: c.health for c in children}, graph.NAMESPACE)
+        if graph_fault:
+            summary['fault'] = graph_fault
         print(format_summary(summary))
         print(format_health(summary['health']))
         if bag:
             print(f'  bag: {bag}')
         if args.summary_json:
             args.summary_json.write_text(json.dumps(summary, indent=2))
-    return 1 if (died or failed or summary is None) else 0
+    if graph_fault:
+        print(f'stack: stopped early: {graph_fault}')
+    return 1 if (died or failed or summary is None or graph_fault) else 0
+
+
+def _domain() -> str:
+    return os.environ.get('ROS_DOMAIN_ID', '0')
+
+
+def _refuse_shared_domain(monitor, stop_requested) -> None:
+    """Listen DOMAIN_LISTEN s for another graph in our ROS domain; StackError if there is one.
+
+    Two graphs in one domain mix their /clock and topics: both runs are wrecked (issue 13).
+    Nothing of ours has joined yet, so refusing here leaves the other run untouched.
+    """
+    end = time.monotonic() + DOMAIN_LISTEN
+    while time.monotonic() < end and not stop_requested.is_set():
+        monitor.spin_once(0.1)
+        found = monitor.other_graph()
+        if found:
+            domain = _domain()
+            free = (int(domain) + 1) % 233 if domain.isdigit() else 1  # Fast DDS: 0..232
+            again = ' '.join(['robbit-stack', *sys.argv[1:]])
+            raise StackError(
+                f'ROS_DOMAIN_ID {domain} already has a Robbit graph ({"; ".join(found)}): a '
+                f'second one would mix both runs. Stop it, or run in a free domain: '
+                f'ROS_DOMAIN_ID={free} {again} (a graph killed just now leaves the domain within '
+                '~20 s)'
+            )
+
+
+def _remove_if_empty(directory: pathlib.Path) -> None:
+    with contextlib.suppress(OSError):
+        directory.rmdir()
 
 
 def _discard_unstarted_bag(bag: pathlib.Path) -> None:
