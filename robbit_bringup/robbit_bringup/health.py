@@ -17,6 +17,7 @@ _LOST = re.compile(r'\]: lost (\d+) messages')
 TRIP_PATTERNS = {
     'watchdog': re.compile(r'\[ERROR\].*watchdog: no torque setpoint'),
     'stale_encoder': re.compile(r'\[ERROR\].*encoder stale'),
+    'wall_watchdog': re.compile(r'\[ERROR\].*wall-time watchdog'),
 }
 
 
@@ -75,6 +76,7 @@ def run_health(nodes: dict[str, NodeHealth], namespace: str = '/robbit') -> dict
         'controller_sample_ratio': reached,
         'watchdog_trips': sum(h.trips['watchdog'] for h in nodes.values()),
         'stale_encoder_trips': sum(h.trips['stale_encoder'] for h in nodes.values()),
+        'wall_watchdog_trips': sum(h.trips['wall_watchdog'] for h in nodes.values()),
         'recorder_lost': None if recorder is None else recorder.lost,
     }
 
@@ -88,6 +90,8 @@ def format_health(health: dict) -> str:
         )
     parts.append(f'watchdog trips {health["watchdog_trips"]}')
     parts.append(f'encoder-timeout trips {health["stale_encoder_trips"]}')
+    if health.get('wall_watchdog_trips'):
+        parts.append(f'wall-time watchdog trips {health["wall_watchdog_trips"]}')
     if health['recorder_lost'] is not None:
         parts.append(f'recorder lost {health["recorder_lost"]} messages')
     return '  health: ' + ', '.join(parts)

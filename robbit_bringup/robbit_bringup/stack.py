@@ -131,9 +131,13 @@ class Child:
     def running(self) -> bool:
         return self.proc.poll() is None
 
-    def stop(self) -> int:
+    def interrupt(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)  # again if interrupt() came first: harmless
             try:
                 self.proc.wait(STOP_TIMEOUT)
             except subprocess.TimeoutExpired:
@@ -593,10 +597,16 @@ def run(args) -> int:
             ),
         )
         codes = {}
+        # The sim and the nodes of the graph get SIGINT together (the sim first, so nothing
+        # new is produced): one after the other, the last would wait seconds on a stopped
+        # clock and its wall-time watchdog would trip. Emulators and recorder afterwards.
+        was_running = {child.name: child.running() for child in order}
         for child in order:
-            was_running = child.running()
+            if child.name != 'recorder' and not child.spec.executable.endswith('_emulator'):
+                child.interrupt()
+        for child in order:
             codes[child.name] = child.stop()
-            if not was_running and child.name not in dict(died):
+            if not was_running[child.name] and child.name not in dict(died):
                 died.append((child.name, codes[child.name]))
         monitor.close()
         if bag is not None and sim_start is None and not bag_existed:
@@ -615,6 +625,8 @@ def run(args) -> int:
     if summary is not None:
         summary.update({'bag': str(bag) if bag else None, 'logs': str(log_dir)})
         summary['health'] = run_health({c.name: c.health for c in children}, graph.NAMESPACE)
+        # what each node said it published: a bag can be checked against it (fault suite)
+        summary['published'] = {c.name: c.health.published for c in children}
         if graph_fault:
             summary['fault'] = graph_fault
         print(format_summary(summary))

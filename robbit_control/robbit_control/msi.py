@@ -227,6 +227,8 @@ class MsiCycle:
         # Trigger: the first sample at or above the limit while charging.
         fired = (phase == CHARGING) & (dzeta >= self._limit)
         if fired.any():
+            fired &= np.isfinite(dzeta)  # an inf sample is no speed: never a brake (issue 13)
+        if fired.any():
             phase[fired] = HOLD
             self.t_trigger[fired] = t
             since = np.where(fired, 0.0, since)
