@@ -289,9 +289,13 @@ class MotorDriver(CountedPublishers, RobbitNode):
 
     def _clock_moved(self, now: float) -> bool:
         """After a wall-time trip: has the sim clock moved since? (Then setpoints count again.)"""
+        if self._tripped_clock is None:  # the sim-time watchdog had tripped: it recovers
+            self._wall_watch.tripped = False
+            return True
         if now == self._tripped_clock:
             return False
         self._wall_watch.tripped = False
+        self._tripped_clock = None
         self.get_logger().info(f'wall-time watchdog: the sim clock moves again (t={now:.3f} s)')
         return True
 
@@ -299,6 +303,8 @@ class MotorDriver(CountedPublishers, RobbitNode):
         watch = self._wall_watch
         if not watch.check(self.controller.watchdog.last_feed, time.monotonic()):
             return
+        if self.controller.watchdog_tripped:
+            return  # the sim-time watchdog saw the setpoints stop: zero already, said already
         clock = self._tripped_clock = self._now()
         stopped = 'the sim clock' if clock == watch.value else 'the torque setpoints'
         command = self.controller.trip(
