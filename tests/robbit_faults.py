@@ -133,7 +133,7 @@ class StackRun:
         self.wait_for(r'graph connected')
 
     def pid(self, node: str) -> int:
-        return int(self.wait_for(rf'started {node} \(pid (\d+)\)').group(1))
+        return int(self.wait_for(rf'started {node} \(pid (\d+)').group(1))
 
     def wait(self, timeout: float = 120.0) -> int:
         try:
