@@ -11,24 +11,22 @@ lost). Messages lost *silently* (missing and not reported) make a try fail.
 
 Domains: a node killed with SIGKILL stays in the DDS graph until its lease expires (~20 s), and
 the stack refuses a domain with Robbit nodes in it, so every stack run claims a fresh domain
-(the lock files of conftest.py).
+(robbit_testing.claim_domain_id).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-import fcntl
 import json
 import math
 import os
 import pathlib
-import random
 import re
 import signal
 import subprocess
 import time
 
-from robbit_testing import resolve_executable
+from robbit_testing import claim_domain_id, resolve_executable
 
 NODES = ('sim_node', 'motor_driver', 'brake_trigger', 'mocap_node', 'gait_metrics', 'recorder')
 RECORDED = (
@@ -46,7 +44,6 @@ RECORDED = (
     '/robbit/gait/metrics',
 )
 FLUSH_PERIOD = 1.0  # [s] the recorder's flush period: what a killed recorder may lose
-_claimed = []  # lock handles of the domains claimed by this process (held until it exits)
 
 
 @dataclass
@@ -70,29 +67,13 @@ class FaultResult:
         return self.reported and self.torque_zero and self.bag_readable and not self.silent_loss
 
 
-def fresh_domain(ids=range(1, 101)) -> int:
-    """A ROS_DOMAIN_ID nobody on this host uses now (the lock files of conftest.py)."""
-    ids = list(ids)
-    random.shuffle(ids)
-    for domain in ids:
-        handle = open(f'/tmp/robbit-ros-domain-{domain}.lock', 'w')  # noqa: SIM115 - held
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        _claimed.append(handle)
-        return domain
-    raise RuntimeError('no free ROS_DOMAIN_ID')
-
-
 class StackRun:
     """`robbit-stack` as a process in its own domain; its stdout in a file, read as it grows."""
 
     def __init__(self, where: pathlib.Path, name: str, duration: float, *args, domain=None):
         self.where = where
         self.name = name
-        self.domain = domain if domain is not None else fresh_domain(DOMAINS)
+        self.domain = domain if domain is not None else claim_domain_id(DOMAINS)
         self.env = {**os.environ, 'ROS_DOMAIN_ID': str(self.domain), 'PYTHONUNBUFFERED': '1'}
         self.bag = where / 'runs' / f'{name}.mcap'
         self.summary_path = where / f'{name}.summary.json'

@@ -10,13 +10,34 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
 import pathlib
+import random
 import signal
 import subprocess
 import time
 
 from ament_index_python.packages import get_package_prefix
+
+_domain_locks = []  # lock handles of the domains this process claimed (held until it exits)
+
+
+def claim_domain_id(ids=range(1, 101)) -> int:
+    """A ROS_DOMAIN_ID nobody on this host uses now: an exclusive lock file per id, held for
+    the life of this process (Fast DDS takes ids up to 232; keep well inside the port map)."""
+    ids = list(ids)
+    random.shuffle(ids)
+    for domain in ids:
+        handle = open(f'/tmp/robbit-ros-domain-{domain}.lock', 'w')  # noqa: SIM115 - held
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _domain_locks.append(handle)
+        return domain
+    raise RuntimeError(f'no free ROS_DOMAIN_ID in {ids[0]}..{ids[-1]}: too many concurrent runs')
 
 
 def resolve_executable(package: str, executable: str) -> pathlib.Path:
