@@ -354,6 +354,9 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         ('brake/command', BrakeCommand, reliable, {'engage': True}),
         ('brake/events', BrakeEvent, reliable, {'impulse': nan, 'relative_speed': inf}),
         ('gait/metrics', GaitMetrics, 10, {'speed': nan, 'impulse_per_distance': inf}),
+        # stamps the MCAP writer cannot take as they are (issue 13 item 2: the recorder died)
+        ('motor/state', MotorState, 10, {'header.stamp.sec': 2**31 - 1}),
+        ('gait/metrics', GaitMetrics, 10, {'header.stamp.sec': -(2**31)}),
     ]
     run = StackRun(where, 'bad_values', 14.0)
     run.connected()
@@ -369,7 +372,11 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         for topic, msg_type, _qos, values in cases:
             msg = msg_type()
             for name, value in values.items():
-                setattr(msg, name, value)
+                *path, leaf = name.split('.')
+                target = msg
+                for part in path:
+                    target = getattr(target, part)
+                setattr(target, leaf, value)
             for _ in range(5):  # a burst: best-effort readers get at least one
                 publishers[topic].publish(msg)
                 probe.spin_for(0.02)

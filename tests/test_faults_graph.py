@@ -47,6 +47,6 @@ def test_a_cpu_hog_degrades_the_run_but_loses_nothing_silently(where):
 
 def test_bad_values_on_every_topic_leave_the_graph_running(where):
     results = faults.bad_values(where)
-    assert len(results) >= 14
+    assert len(results) >= 16
     failed = [(r.what, r.notes) for r in results if not r.survived]
     assert not failed
