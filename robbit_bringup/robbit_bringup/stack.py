@@ -524,12 +524,19 @@ def run(args) -> int:
     # realtime: the sample -> brake path first when the host is busy. Not in lockstep: there
     # the graph runs flat out and a recorder of lower priority would fall behind.
     priority = args.pacing == 'realtime'
-    monitor = Monitor()
+    domain_lock = None  # held for the run (the kernel drops it if we are killed)
     try:
-        _refuse_shared_domain(monitor, stop_requested)
+        domain_lock = _lock_domain()
+        monitor = Monitor()
+        try:
+            _refuse_shared_domain(monitor, stop_requested)
+        except StackError:
+            monitor.close()
+            raise
     except StackError:
-        monitor.close()
         _remove_if_empty(log_dir)
+        if domain_lock is not None:
+            domain_lock.close()
         raise
     if args.hardware == 'emulated':
         _probe_serial_links(monitor)
@@ -631,6 +638,8 @@ def run(args) -> int:
             if not was_running[child.name] and child.name not in dict(died):
                 died.append((child.name, codes[child.name]))
         monitor.close()
+        if domain_lock is not None:
+            domain_lock.close()
         if bag is not None and sim_start is None and not bag_existed:
             _discard_unstarted_bag(bag)
     for child in children:
@@ -666,6 +675,50 @@ def _domain() -> str:
     return os.environ.get('ROS_DOMAIN_ID', '0')
 
 
+def _way_out(found: str) -> str:
+    domain = _domain()
+    free = (int(domain) + 1) % 233 if domain.isdigit() else 1  # Fast DDS takes 0..232
+    again = ' '.join(['robbit-stack', *sys.argv[1:]])
+    return (
+        f'ROS_DOMAIN_ID {domain} already has a Robbit graph ({found}): a second one would mix '
+        f'both runs. Stop it, or run in a free domain: ROS_DOMAIN_ID={free} {again}'
+    )
+
+
+def _lock_domain():
+    """One stack per ROS domain on this host: an exclusive lock file per domain id.
+
+    Certain and instant where DDS discovery is neither (a participant can take a few seconds
+    to show up on a loaded host); discovery stays on this host by default, so this is the
+    common case. Other graphs (nodes run by hand, a bag played with --clock) are found by
+    _refuse_shared_domain. A host where the file cannot be made skips this check."""
+    import fcntl
+
+    path = pathlib.Path(tempfile_dir(), f'robbit-stack-domain-{_domain()}.lock')
+    try:
+        handle = open(path, 'a+')  # noqa: SIM115 - held for the life of the process
+    except OSError:
+        return None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.seek(0)
+        owner = handle.read().strip() or 'another process'
+        handle.close()
+        raise StackError(_way_out(f'robbit-stack {owner} runs in it')) from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f'pid {os.getpid()}')
+    handle.flush()
+    return handle
+
+
+def tempfile_dir() -> str:
+    import tempfile
+
+    return tempfile.gettempdir()
+
+
 def _refuse_shared_domain(monitor, stop_requested) -> None:
     """Listen DOMAIN_LISTEN s for another graph in our ROS domain; StackError if there is one.
 
@@ -677,14 +730,9 @@ def _refuse_shared_domain(monitor, stop_requested) -> None:
         monitor.spin_once(0.1)
         found = monitor.other_graph()
         if found:
-            domain = _domain()
-            free = (int(domain) + 1) % 233 if domain.isdigit() else 1  # Fast DDS: 0..232
-            again = ' '.join(['robbit-stack', *sys.argv[1:]])
             raise StackError(
-                f'ROS_DOMAIN_ID {domain} already has a Robbit graph ({"; ".join(found)}): a '
-                f'second one would mix both runs. Stop it, or run in a free domain: '
-                f'ROS_DOMAIN_ID={free} {again} (a graph killed just now leaves the domain within '
-                '~20 s)'
+                _way_out('; '.join(found))
+                + ' (a node killed just now stays in the graph for up to ~20 s)'
             )
 
 
