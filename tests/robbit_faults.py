@@ -96,7 +96,8 @@ class StackRun:
         )
 
     def output(self) -> str:
-        self._out.flush()
+        if not self._out.closed:
+            self._out.flush()
         return self.out_path.read_text(errors='replace')
 
     def wait_for(self, pattern: str, timeout: float = 90.0) -> re.Match:
