@@ -78,6 +78,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         # The sim-time timer above stops with the clock: a wall-clock one beside it (10 Hz)
         # checks that the sim time of the last setpoint still moves.
         self._tripped_clock = None  # sim time at the last wall-time trip
+        self._clock_at_check = None  # sim time at the last wall-time check
         self._wall_watch = StallWatch(self.get_parameter('watchdog_wall_timeout').value)
         self.create_timer(
             WALL_CHECK_PERIOD,
@@ -301,12 +302,15 @@ class MotorDriver(CountedPublishers, RobbitNode):
 
     def _check_wall_watchdog(self) -> None:
         watch = self._wall_watch
+        clock = self._now()
+        clock_stopped = clock == self._clock_at_check  # not moved in the last 0.1 s of wall time
+        self._clock_at_check = clock
         if not watch.check(self.controller.watchdog.last_feed, time.monotonic()):
             return
         if self.controller.watchdog_tripped:
             return  # the sim-time watchdog saw the setpoints stop: zero already, said already
-        clock = self._tripped_clock = self._now()
-        stopped = 'the sim clock' if clock == watch.value else 'the torque setpoints'
+        self._tripped_clock = clock
+        stopped = 'the sim clock' if clock_stopped else 'the torque setpoints'
         command = self.controller.trip(
             f'wall-time watchdog: {stopped} stopped ({watch.timeout:g} s of wall time without a '
             f'new setpoint, sim time {clock:.3f} s): zero current'
