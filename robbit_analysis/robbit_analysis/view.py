@@ -541,9 +541,12 @@ class ViewNode:
                 self._publish_parameters(values)
                 return
         now = time.monotonic()
-        if now >= self._next_param_poll and self.controller.services_are_ready():
-            self._param_future = self.controller.get_parameters(list(TUNABLE))
-        self._next_param_poll = now + 1.0
+        if now >= self._next_param_poll:
+            # (pushed back only when due: set at every frame, it never came due again if
+            # brake_trigger's services were not discovered by the view's first frame)
+            self._next_param_poll = now + 1.0
+            if self.controller.services_are_ready():
+                self._param_future = self.controller.get_parameters(list(TUNABLE))
 
     def current_parameters(self, names=()):
         from foxglove.websocket import Parameter
