@@ -190,7 +190,7 @@ def check_bag(result: FaultResult, run: StackRun, killed: str | None = None) -> 
     published = published_by(summary, exclude=(killed,) if killed else ())
     result.lost = sum(max(0, n - counts.get(topic, 0)) for topic, n in published.items())
     health = (summary or {}).get('health', {})
-    result.lost_reported = health.get('recorder_lost') or 0
+    result.lost_reported = (health.get('recorder_lost') or 0) + (health.get('unrecorded') or 0)
     if killed == 'recorder':
         rate = sum(published.values()) / max((summary or {}).get('sim_time', 1.0), 1e-3)
         result.allowed_loss = math.ceil(rate * (FLUSH_PERIOD + 0.5))
@@ -369,7 +369,8 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         for topic, msg_type, qos, _ in cases:
             if topic not in publishers:
                 publishers[topic] = probe.node.create_publisher(msg_type, topic, qos)
-        probe.spin_for(1.0)  # matched
+        for publisher in publishers.values():  # matched (discovery is slow on a busy host)
+            probe.wait_for_subscribers(publisher, timeout=20.0)
         for topic, msg_type, _qos, values in cases:
             msg = msg_type()
             for name, value in values.items():
@@ -389,7 +390,7 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         pose.pose.position.x = nan
         pose.pose.orientation.w = inf
         pub = probe.node.create_publisher(PoseStamped, 'mocap/pose', qos_profile_sensor_data)
-        probe.spin_for(0.5)
+        probe.wait_for_subscribers(pub, timeout=20.0)
         for _ in range(5):
             pub.publish(pose)
             probe.spin_for(0.02)

@@ -34,7 +34,7 @@ from rclpy.qos import (
 )
 from std_srvs.srv import SetBool
 
-from robbit_control.driver_main import run_driver, safe_steps
+from robbit_control.driver_main import run_driver, safe_steps, stamp_after
 from robbit_control.heartbeat import ChangeOrHeartbeat
 from robbit_control.links import (
     PULSE_MAX_US,
@@ -458,7 +458,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
 
     def stop(self) -> None:
         """Torque 0 and brake released before the node goes (each step on its own)."""
-        stamp = self.get_clock().now().to_msg()
+        stamp = stamp_after(self.get_clock().now().to_msg(), self._setpoint.header.stamp)
         safe_steps(
             self,
             lambda: self._set_torque(0.0, stamp),

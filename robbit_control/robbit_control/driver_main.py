@@ -23,6 +23,18 @@ from robbit_control import params
 from robbit_control.params import STARTUP_ERRORS, make_executor, startup_failed
 
 
+def stamp_after(now, last):
+    """A shutdown command's stamp: the node clock, but never before the last command's stamp
+    (+1 ns). Commands carry their sample's stamp, finer than the 100 Hz /clock, so "now" can
+    be earlier, and a bag (log time = stamp) would then show the zero before the last current
+    and the run ending with the motor on."""
+    if (now.sec, now.nanosec) > (last.sec, last.nanosec):
+        return now
+    later = type(last)()
+    later.sec, later.nanosec = divmod(last.sec * 1_000_000_000 + last.nanosec + 1, 1_000_000_000)
+    return later
+
+
 def safe_steps(node, *steps) -> None:
     """Run each shutdown step even if an earlier one failed; log what failed."""
     for step in steps:
