@@ -121,6 +121,7 @@ class Child:
         scheduling = ''
         if priority and spec.name in graph.CONTROL_PATH:
             scheduling = _raise_priority(self.proc.pid, spec.name)
+        self.stepping_done = threading.Event()  # the sim logged its final line: clock stopped
         self.problems = 0  # warning/error/fatal lines seen in the output
         self.health = NodeHealth()  # counts and trips its log reports
         self._thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
@@ -138,6 +139,8 @@ class Child:
                 log.flush()
                 text = line.decode(errors='replace').rstrip()
                 self.health.feed(text)
+                if ': final: sim time' in text:
+                    self.stepping_done.set()
                 problem = '[WARN]' in text or '[ERROR]' in text or '[FATAL]' in text
                 if problem:
                     self.problems += 1
@@ -626,10 +629,18 @@ def run(args) -> int:
             ),
         )
         codes = {}
-        # The sim and the nodes of the graph get SIGINT together (the sim first, so nothing
-        # new is produced): one after the other, the last would wait seconds on a stopped
-        # clock and its wall-time watchdog would trip. Emulators and recorder afterwards.
+        # The sim first, until it has stopped stepping (its final line; lockstep still needs
+        # the drivers' answers until then), then the graph's nodes all together: one after
+        # the other, the last would sit on the stopped clock for seconds and its wall-time
+        # watchdog would trip. Emulators and the recorder afterwards, as before.
         was_running = {child.name: child.running() for child in order}
+        for child in order:
+            if child.name == 'sim_node' and child.running():
+                child.interrupt()
+                end = time.monotonic() + STOP_TIMEOUT
+                while child.running() and not child.stepping_done.wait(0.02):
+                    if time.monotonic() > end:
+                        break
         for child in order:
             if child.name != 'recorder' and not child.spec.executable.endswith('_emulator'):
                 child.interrupt()
