@@ -91,7 +91,8 @@ def run_health(nodes: dict[str, NodeHealth], namespace: str = '/robbit') -> dict
 def unrecorded(nodes: dict[str, NodeHealth], namespace: str = '/robbit') -> int | None:
     """Messages the nodes said they published on recorded topics that the bag lacks: what
     the publishers' sequence numbers cannot show (the last messages of a best-effort stream).
-    None unless the recorder and every node logged their counts (none died)."""
+    Over the nodes that logged their counts (a killed one does not); None without the
+    recorder's own count."""
     recorder = nodes.get('recorder')
     if recorder is None or recorder.wrote is None:
         return None
@@ -100,7 +101,7 @@ def unrecorded(nodes: dict[str, NodeHealth], namespace: str = '/robbit') -> int 
         if name == 'recorder':
             continue
         if not health.published:
-            return None  # a node that did not say (killed): unknown
+            continue  # a node that did not say (killed): its topics are unknown
         for topic, count in health.published.items():
             published[topic] = published.get(topic, 0) + count
     from robbit_bringup.graph import RECORDED_TOPICS
