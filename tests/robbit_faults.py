@@ -369,8 +369,13 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         for topic, msg_type, qos, _ in cases:
             if topic not in publishers:
                 publishers[topic] = probe.node.create_publisher(msg_type, topic, qos)
-        for publisher in publishers.values():  # matched (discovery is slow on a busy host)
-            probe.wait_for_subscribers(publisher, timeout=20.0)
+        # matched by every reader of the graph (discovery is slow on a busy host: waiting for
+        # one reader only, the recorder, let the first values miss motor_driver)
+        from robbit_bringup import graph
+
+        _, readers = graph.expected_endpoints(graph.sim_graph(record=True))
+        for topic, publisher in publishers.items():
+            probe.wait_for_subscribers(publisher, readers[graph.qualify(topic)], timeout=30.0)
         for topic, msg_type, _qos, values in cases:
             msg = msg_type()
             for name, value in values.items():
@@ -390,7 +395,7 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         pose.pose.position.x = nan
         pose.pose.orientation.w = inf
         pub = probe.node.create_publisher(PoseStamped, 'mocap/pose', qos_profile_sensor_data)
-        probe.wait_for_subscribers(pub, timeout=20.0)
+        probe.wait_for_subscribers(pub, readers[graph.qualify('mocap/pose')], timeout=30.0)
         for _ in range(5):
             pub.publish(pose)
             probe.spin_for(0.02)
