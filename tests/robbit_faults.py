@@ -327,7 +327,6 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         MotorState,
         RobotState,
     )
-    from robbit_testing import TestNode
 
     nan, inf = math.nan, math.inf
     reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -362,7 +361,7 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
     run = StackRun(where, 'bad_values', 14.0)
     run.connected()
     time.sleep(1.0)  # after the stack's domain check: our node may join now
-    probe = TestNode('fault_injector')
+    probe = _node_in_domain(run.domain, 'fault_injector')
     results = []
     try:
         publishers = {}
@@ -419,6 +418,21 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         result.torque_zero = results[0].torque_zero
     results[0].notes.append(out[-300:] if code else '')
     return results
+
+
+def _node_in_domain(domain: int, name: str):
+    """A TestNode in the stack's domain (rcl reads ROS_DOMAIN_ID when the context starts)."""
+    from robbit_testing import TestNode
+
+    before = os.environ.get('ROS_DOMAIN_ID')
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    try:
+        return TestNode(name)
+    finally:
+        if before is None:
+            os.environ.pop('ROS_DOMAIN_ID', None)
+        else:
+            os.environ['ROS_DOMAIN_ID'] = before
 
 
 def pytest_class(name: str, paths: list[str]) -> FaultResult:
