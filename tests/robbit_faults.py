@@ -11,7 +11,7 @@ lost). Messages lost *silently* (missing and not reported) make a try fail.
 
 Domains: a node killed with SIGKILL stays in the DDS graph until its lease expires (~20 s), and
 the stack refuses a domain with Robbit nodes in it, so every stack run claims a fresh domain
-(robbit_testing.claim_domain_id).
+(robbit_common.testing.claim_domain_id).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import signal
 import subprocess
 import time
 
-from robbit_testing import claim_domain_id, resolve_executable
+from robbit_common.testing import claim_domain_id, resolve_executable
 
 NODES = ('sim_node', 'motor_driver', 'brake_trigger', 'mocap_node', 'gait_metrics', 'recorder')
 RECORDED = (
@@ -73,7 +73,7 @@ class StackRun:
     def __init__(self, where: pathlib.Path, name: str, duration: float, *args, domain=None):
         self.where = where
         self.name = name
-        self.domain = domain if domain is not None else claim_domain_id(DOMAINS)
+        self.domain = domain if domain is not None else _fresh_domain()
         self.env = {**os.environ, 'ROS_DOMAIN_ID': str(self.domain), 'PYTHONUNBUFFERED': '1'}
         self.bag = where / 'runs' / f'{name}.mcap'
         self.summary_path = where / f'{name}.summary.json'
@@ -137,6 +137,19 @@ class StackRun:
 
 
 DOMAINS = range(1, 101)
+_claimed = []  # lock handles of the domains claimed here (held for the life of the process)
+
+
+def _fresh_domain() -> int:
+    """A free domain for one stack run, claimed without changing this process's own domain."""
+    before = os.environ.get('ROS_DOMAIN_ID')
+    _claimed.append(claim_domain_id(DOMAINS[0], DOMAINS[-1]))
+    domain = int(os.environ['ROS_DOMAIN_ID'])
+    if before is None:
+        os.environ.pop('ROS_DOMAIN_ID', None)
+    else:
+        os.environ['ROS_DOMAIN_ID'] = before
+    return domain
 
 
 def read_bag(path: pathlib.Path) -> tuple[dict[str, int], dict[str, object]]:
@@ -422,7 +435,7 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
 
 def _node_in_domain(domain: int, name: str):
     """A TestNode in the stack's domain (rcl reads ROS_DOMAIN_ID when the context starts)."""
-    from robbit_testing import TestNode
+    from robbit_common.testing import TestNode
 
     before = os.environ.get('ROS_DOMAIN_ID')
     os.environ['ROS_DOMAIN_ID'] = str(domain)

@@ -3,8 +3,8 @@
 Every control beta = (T, dzeta_lim) drives one robot of a robbit_sim `Simulator` batch with the
 stack's own control cycle, robbit_control.msi.MsiCycle (the brake_trigger node runs the same
 class with n = 1), under ideal sensing: the cycle sees the exact relative flywheel speed at
-every physics step. After `duration` seconds the last `window` seconds give (DESIGN.md
-section 5): speed = dx/dt of the CoM, impulse_per_distance = sum of brake dzeta / dx,
+every physics step. After `duration` seconds the last `window` seconds give (docs/analysis.md,
+"Definitions"): speed = dx/dt of the CoM, impulse_per_distance = sum of brake dzeta / dx,
 hop_frequency = brakes per second, period = mean brake-to-brake stride, gait = period-1 /
 period-2 / irregular from the last strides (2 % tolerance), first_brake_time, and
 flight_fraction = share of the window's steps without ground contact.
@@ -27,6 +27,7 @@ import math
 import os
 from pathlib import Path
 import sys
+import threading
 import time
 
 import numpy as np
@@ -48,6 +49,16 @@ SWEEP_COLUMNS = (
     'gait',
     'flight_fraction',
 )
+
+
+def add_mass_model_argument(parser) -> None:
+    """--mass-model, shared by robbit-sweep and robbit-fixed-points."""
+    parser.add_argument(
+        '--mass-model',
+        choices=('total', 'body'),
+        default='total',
+        help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
+    )
 
 
 def parse_range(text, name):
@@ -145,23 +156,27 @@ def simulate_chunk(
     return rows
 
 
+def _msi_params(params, torque, limit, hold_time, release_delay):
+    """The cycle's MsiParams (validated) for the robot ``params`` and one control per robot."""
+    from robbit_control.msi import MsiParams
+
+    return MsiParams(
+        torque=torque,
+        impulse_limit=limit,
+        hold_time=hold_time,
+        release_delay=release_delay,
+        impulse_gain=params.impulse_gain,
+    )
+
+
 def _chunk_reference(params, torque, limit, hold_time, release_delay, steps, window_start):
     """numpy Simulator + MsiCycle, one step at a time: (events, x_start, x_end, airborne)."""
-    from robbit_control.msi import MsiCycle, MsiParams
+    from robbit_control.msi import MsiCycle
     from robbit_sim.physics import Simulator
 
     n = torque.size
     sim = Simulator(params, n, backend='numpy')
-    cycle = MsiCycle(
-        MsiParams(
-            torque=torque,
-            impulse_limit=limit,
-            hold_time=hold_time,
-            release_delay=release_delay,
-            impulse_gain=params.impulse_gain,
-        ),
-        n,
-    )
+    cycle = MsiCycle(_msi_params(params, torque, limit, hold_time, release_delay), n)
     events = [[] for _ in range(n)]
     airborne = np.zeros(n)
     x_start = np.zeros(n)
@@ -182,17 +197,10 @@ def _chunk_reference(params, torque, limit, hold_time, release_delay, steps, win
 
 def _chunk_compiled(params, torque, limit, hold_time, release_delay, steps, window_start):
     """The same run in one call of compiled.msi_chunk: (events, x_start, x_end, airborne)."""
-    from robbit_control.msi import MsiParams
     from robbit_sim.physics import Simulator, compiled
 
     # the reference validates the control the same way (MsiCycle takes MsiParams)
-    MsiParams(
-        torque=torque,
-        impulse_limit=limit,
-        hold_time=hold_time,
-        release_delay=release_delay,
-        impulse_gain=params.impulse_gain,
-    )
+    _msi_params(params, torque, limit, hold_time, release_delay)
     n = torque.size
     if limit.shape != (n,):
         limit = np.ascontiguousarray(np.broadcast_to(limit, (n,)))
@@ -398,13 +406,28 @@ def run_sweep(
     return rows, sorted(computed)
 
 
-def plot_sweep(rows, path, robot=None, title=None):
-    """Fig 7 analogue: speed over impulse per distance, |lambda|max as brightness when the
-    rows carry eig_max_abs, and the cube lines of eq 21 (epsilon = 0 and 0.87)."""
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend (imported on first use: ~0.5 s)."""
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
+    return plt
+
+
+def prefetch_pyplot() -> threading.Thread:
+    """Import pyplot in a thread while the sweep computes: the compiled chunks release the GIL,
+    so the import's ~0.5 s overlaps them instead of adding to the CLI's wall time."""
+    thread = threading.Thread(target=_pyplot, name='prefetch-pyplot', daemon=True)
+    thread.start()
+    return thread
+
+
+def plot_sweep(rows, path, robot=None, title=None):
+    """Fig 7 analogue: speed over impulse per distance, |lambda|max as brightness when the
+    rows carry eig_max_abs, and the cube lines of eq 21 (epsilon = 0 and 0.87)."""
+    plt = _pyplot()
 
     from robbit_sim.physics import RobotParams
 
@@ -413,6 +436,7 @@ def plot_sweep(rows, path, robot=None, title=None):
     ipd = np.array([float(r['impulse_per_distance']) for r in rows])
     ok = np.isfinite(speed) & np.isfinite(ipd) & (speed > 0) & (ipd > 0)
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+    colorbar = None
     if rows and 'eig_max_abs' in rows[0]:
         eig = np.array([float(r['eig_max_abs']) for r in rows])
         sc = ax.scatter(
@@ -426,7 +450,7 @@ def plot_sweep(rows, path, robot=None, title=None):
             vmin=0.7,
             vmax=1.5,
         )
-        fig.colorbar(sc, ax=ax, label='|λ|max of the fixed point (dark = stable)')
+        colorbar = fig.colorbar(sc, ax=ax, label='|λ|max of the fixed point (dark = stable)')
     else:
         gait = np.array([r['gait'] for r in rows])
         for name, colour in (
@@ -463,7 +487,8 @@ def plot_sweep(rows, path, robot=None, title=None):
     ax.set_title(title or 'Sweep from rest (robbit_sim + MsiCycle)')
     ax.legend(fontsize=8, loc='upper right')
     ax.grid(True, which='both', alpha=0.3)
-    fig.tight_layout()
+    # fixed margins for these labels: tight_layout measured every tick label (0.2 s of ~0.25)
+    fig.subplots_adjust(left=0.11, right=0.97 if colorbar is None else 1.0, bottom=0.12, top=0.93)
     fig.savefig(path)
     plt.close(fig)
 
@@ -525,12 +550,7 @@ def build_parser():
         help='robots per Simulator batch and per result chunk (default 64)',
     )
     parser.add_argument('--brake-model', choices=('ideal', 'servo'), default='ideal')
-    parser.add_argument(
-        '--mass-model',
-        choices=('total', 'body'),
-        default='total',
-        help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
-    )
+    add_mass_model_argument(parser)
     parser.add_argument(
         '--torque-reference',
         choices=TORQUE_REFERENCES,
@@ -588,6 +608,7 @@ def main(argv=None):
     robot = {'brake_model': args.brake_model, 'mass_model': args.mass_model}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    prefetch = None if args.no_plot else prefetch_pyplot()
     start = time.perf_counter()
     rows, computed = run_sweep(
         torque,
@@ -610,7 +631,8 @@ def main(argv=None):
         f'{math.ceil(len(rows) / args.chunk_size) - len(computed)} reused, {wall:.1f} s '
         f'-> {out / "sweep.csv"}'
     )
-    if not args.no_plot:
+    if prefetch is not None:
+        prefetch.join()
         plot_sweep(rows, out / 'sweep.png', robot=robot)
         print(f'plot -> {out / "sweep.png"}')
     return 0
