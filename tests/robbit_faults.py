@@ -183,7 +183,7 @@ def check_bag(result: FaultResult, run: StackRun, killed: str | None = None) -> 
     """Readable (salvaged first if the recorder was killed), and the loss against publishers."""
     bag = run.bag
     if killed == 'recorder':
-        from robbit_analysis.bag import salvage_file
+        from robbit_bag.reader import salvage_file
 
         salvaged = bag.with_name(bag.stem + '.salvaged.mcap')
         try:
