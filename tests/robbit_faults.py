@@ -326,7 +326,12 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
     /clock: a second clock is the second-graph class). The graph must live through each, the
     recorder write it, the stack finish normally."""
     from geometry_msgs.msg import PoseStamped
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from rclpy.qos import (
+        DurabilityPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+        qos_profile_sensor_data,
+    )
 
     from robbit_msgs.msg import (
         BrakeCommand,
@@ -343,6 +348,12 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
 
     nan, inf = math.nan, math.inf
     reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    # brake/events readers are transient local: a volatile writer would not match them
+    events_qos = QoSProfile(
+        depth=10,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
     cases = [
         ('motor/torque_setpoint', MotorCommand, reliable, {'torque': v}) for v in (nan, inf, -1e9)
     ]
@@ -365,7 +376,7 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         ('sim/state', RobotState, qos_profile_sensor_data, {'x': nan, 'y': inf, 'phi': nan}),
         ('motor/state', MotorState, 10, {'current': nan, 'torque_applied': inf}),
         ('brake/command', BrakeCommand, reliable, {'engage': True}),
-        ('brake/events', BrakeEvent, reliable, {'impulse': nan, 'relative_speed': inf}),
+        ('brake/events', BrakeEvent, events_qos, {'impulse': nan, 'relative_speed': inf}),
         ('gait/metrics', GaitMetrics, 10, {'speed': nan, 'impulse_per_distance': inf}),
         # stamps the MCAP writer cannot take as they are (issue 13 item 2: the recorder died)
         ('motor/state', MotorState, 10, {'header.stamp.sec': 2**31 - 1}),
