@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from robbit_analysis.sweep import parse_range
+from robbit_analysis.sweep import add_shape_argument, parse_range, robot_or_error
 from robbit_analysis.theory.fixed_points import FixedPointGrid, fixed_point_grid
 from robbit_analysis.theory.return_map import TORQUE_REFERENCES, MapParams
 
@@ -171,6 +171,7 @@ def build_parser():
         default='total',
         help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
     )
+    add_shape_argument(parser)
     parser.add_argument(
         '--no-classify',
         action='store_true',
@@ -221,10 +222,8 @@ def main(argv=None):
     import os
 
     processes = args.processes or os.cpu_count() or 1
-    from robbit_sim.physics import RobotParams
-
     params = MapParams.from_robot(
-        RobotParams(mass_model=args.mass_model),
+        robot_or_error(parser, mass_model=args.mass_model, shape=args.shape),
         torque_gating=args.torque_gating,
         torque_reference=args.torque_reference,
     )

@@ -72,6 +72,39 @@ def parse_range(text, name):
     return values
 
 
+def shape_spec(text):
+    """argparse type of --shape: 'disc' or 'ellipse:A:B' (semi-axes in m, > 0)."""
+    from robbit_sim.physics.shape import check_shape_spec
+
+    try:
+        check_shape_spec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text.strip()
+
+
+def add_shape_argument(parser):
+    """--shape disc|ellipse:A:B of robbit-sweep and robbit-fixed-points."""
+    parser.add_argument(
+        '--shape',
+        type=shape_spec,
+        default='disc',
+        help="foot: 'disc' (default, R = 0.2 m) or 'ellipse:A:B' (semi-axes [m], A along "
+        'the body x axis, horizontal at rest, B along the body y axis; the CoM sits '
+        'eccentricity 0.1 m below the centre; ellipse:R:R is the disc)',
+    )
+
+
+def robot_or_error(parser, **fields):
+    """RobotParams(**fields), or parser.error with the reason (e.g. an unstable ellipse)."""
+    from robbit_sim.physics import RobotParams
+
+    try:
+        return RobotParams(**fields)
+    except ValueError as exc:
+        parser.error(str(exc))
+
+
 def torque_scale(torque_reference, gear_ratio):
     """Flywheel torque per unit of commanded torque: gear_ratio for 'motor', 1 for 'flywheel'."""
     if torque_reference not in TORQUE_REFERENCES:
@@ -525,6 +558,7 @@ def build_parser():
         help='robots per Simulator batch and per result chunk (default 64)',
     )
     parser.add_argument('--brake-model', choices=('ideal', 'servo'), default='ideal')
+    add_shape_argument(parser)
     parser.add_argument(
         '--mass-model',
         choices=('total', 'body'),
@@ -586,6 +620,9 @@ def main(argv=None):
         tt, dd = np.meshgrid(t_values, d_values, indexing='ij')
         torque, limit = tt.ravel(), dd.ravel()
     robot = {'brake_model': args.brake_model, 'mass_model': args.mass_model}
+    if args.shape != 'disc':
+        robot['shape'] = args.shape  # (the disc's chunk keys stay as they were)
+    robot_or_error(parser, **robot)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -611,7 +648,8 @@ def main(argv=None):
         f'-> {out / "sweep.csv"}'
     )
     if not args.no_plot:
-        plot_sweep(rows, out / 'sweep.png', robot=robot)
+        title = None if args.shape == 'disc' else f'Sweep from rest, foot {args.shape}'
+        plot_sweep(rows, out / 'sweep.png', robot=robot, title=title)
         print(f'plot -> {out / "sweep.png"}')
     return 0
 

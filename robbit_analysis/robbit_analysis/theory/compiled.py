@@ -166,7 +166,7 @@ def _ellipse_sigma(s, c, pp):
 def _acc(s, c, w, torque, pp):
     """stance_acceleration (eq 15) at sin(phi) = s, cos(phi) = c."""
     if pp[P_ELLIPSE] != 0.0:
-        sx, sy, rho, j = _ellipse_sigma(s, c, pp)
+        sx, _sy, rho, j = _ellipse_sigma(s, c, pp)
         m = pp[P_M]
         return -(torque - m * pp[P_G] * sx - m * sx * rho * (w * w)) / j
     return -(torque + pp[P_MGA] * s + pp[P_MAR] * (w * w) * s) / (pp[P_JA] - pp[P_JB] * c)

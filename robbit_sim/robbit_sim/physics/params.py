@@ -29,8 +29,9 @@ class RobotParams:
 
     Geometry: `shape` 'disc' (radius `radius` R [m]) or 'ellipse:A:B' (semi-axes A along the
     body x axis, horizontal at rest, and B along the body y axis [m]; `radius` is then unused),
-    `eccentricity` a [m] from the centre to the centre of mass (CoM), below it at rest. Inertia: `body_mass` m_S, `flywheel_mass` m_R [kg], `body_inertia`
-    I_S and `flywheel_inertia` I_R [kg·m²] about the CoM (the flywheel axis is at the CoM).
+    `eccentricity` a [m] from the centre to the centre of mass (CoM), below it at rest.
+    Inertia: `body_mass` m_S, `flywheel_mass` m_R [kg], `body_inertia` I_S and
+    `flywheel_inertia` I_R [kg·m²] about the CoM (the flywheel axis is at the CoM).
     `gravity` g [m/s²], `friction` μ (Coulomb, dimensionless), `gear_ratio` (motor turns per
     flywheel turn; physics itself works on the flywheel side, the ratio is kept here for the
     device models), `dt` [s] the physics step.

@@ -147,7 +147,7 @@ class Ellipse(_Shape):
                 f'need semi-axes A > 0 and B > eccentricity > 0, got A={A}, B={B}, '
                 f'eccentricity={a}'
             )
-        if not A * A > B * (B - a):
+        if B * (B - a) >= A * A:
             raise ValueError(
                 f'ellipse A={A}, B={B} with eccentricity {a}: the rest posture is unstable '
                 f'(need A^2 > B (B - a), i.e. A > {math.sqrt(B * (B - a)):.4g} m)'

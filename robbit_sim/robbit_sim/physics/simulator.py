@@ -137,7 +137,7 @@ class Simulator:
     # -- state ---------------------------------------------------------------------------------
 
     def reset(self) -> None:
-        """Back to rest: φ = 0, y = rest height (R − a, B − a), x = 0, all velocities 0, brake open, t = 0."""
+        """Back to rest: φ = 0, y = rest height (R − a; B − a), x = 0, still, brake open, t = 0."""
         self._state[:] = 0.0
         self._q[1] = self._y_rest
         self._prev_brake[:] = False
