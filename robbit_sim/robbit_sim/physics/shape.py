@@ -23,9 +23,9 @@ import numpy as np
 
 SHAPE_KINDS = ('disc', 'ellipse')
 
-# Gauss-Legendre rule of the ellipse's rolling distance (∫ k dφ over one stance, |Δφ| of a few
-# rad; the integrand is analytic in a strip of half-width atanh(min(A,B)/max(A,B)), so 24 nodes
-# reach round-off for any axis ratio up to ~3 over |Δφ| ≤ 2).
+# Gauss-Legendre rule of the ellipse's rolling distance (∫ k dφ over one stance; the integrand
+# is analytic in a strip around the real axis, so 24 nodes give < 1e-11 m for axis ratios up to
+# 2.5 over |Δφ| ≤ 2 rad, tested against adaptive quadrature).
 GAUSS_NODES, GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(24)
 
 
