@@ -119,7 +119,8 @@ def test_rolling_ode_conserves_energy_and_h(spec):
 
 
 def rolling_error(p, phi0=0.2, w0=-3.0, torque=0.16, backend='numba'):
-    """RMS difference [rad] of phi over 1 s between the stepper and the rolling ODE."""
+    """RMS difference [rad] of phi over 1 s between the stepper and the rolling ODE; asserts
+    that the contact holds and, every 50 steps, that its body point does not move."""
     shape = p.foot()
     sim = Simulator(p, backend=backend)
     sim.set_state(*rolling_ellipse(shape, phi0, w0))
@@ -127,8 +128,15 @@ def rolling_error(p, phi0=0.2, w0=-3.0, torque=0.16, backend='numba'):
     phi = np.empty(steps + 1)
     phi[0] = phi0
     for k in range(steps):
-        assert sim.step(torque, False).in_contact[0]
-        phi[k + 1] = sim.q[0, 2]
+        assert sim.step(torque, False).in_contact[0], f'left the ground at step {k}'
+        phi[k + 1] = ph = sim.q[0, 2]
+        if k % 50 == 0:
+            # v_CoM + w x sigma = 0 at the start-of-step configuration (the one solved)
+            xd, yd, w, _ = sim.u[0]
+            sx, sy = shape.support(math.sin(ph - p.dt * w), math.cos(ph - p.dt * w))
+            assert abs(xd - sy * w) < 1e-9 * (1 + abs(w))
+            assert abs(yd + sx * w) < 1e-9 * (1 + abs(w))
+    assert np.ptp(phi) > 0.3  # it really rolled
     t = np.arange(steps + 1) * p.dt
     ref = solve_ivp(
         eq15(p, shape, torque), (0, t[-1]), [phi0, w0], t_eval=t, rtol=1e-10, atol=1e-12
@@ -148,27 +156,7 @@ def test_flat_ellipse_converges_to_the_rolling_ode_at_first_order():
 @pytest.mark.parametrize('spec', ELLIPSES[:2])
 @pytest.mark.parametrize('backend', BACKENDS)
 def test_rolling_ellipse_follows_the_rolling_ode_with_a_still_contact_point(spec, backend):
-    p = RobotParams(shape=spec, friction=10.0)
-    assert rolling_error(p, backend=backend) < 1e-3
-    shape = p.foot()
-    sim = Simulator(p, backend=backend)
-    phi0, w0, torque = 0.2, -3.0, 0.16
-    sim.set_state(*rolling_ellipse(shape, phi0, w0))
-    steps = round(1.0 / p.dt)
-    phi = np.empty(steps + 1)
-    phi[0] = phi0
-    for k in range(steps):
-        info = sim.step(torque, False)
-        assert info.in_contact[0], f'left the ground at step {k}'
-        phi[k + 1] = sim.q[0, 2]
-        if k % 50 == 0:
-            # the body point at the contact (start-of-step configuration) does not slip
-            ph = sim.q[0, 2]
-            xd, yd, w, _ = sim.u[0]
-            sx, sy = shape.support(math.sin(ph - p.dt * w), math.cos(ph - p.dt * w))
-            assert abs(xd - sy * w) < 1e-9 * (1 + abs(w))  # v_CoM + w x sigma = 0
-            assert abs(yd + sx * w) < 1e-9 * (1 + abs(w))
-    assert np.ptp(phi) > 0.3
+    assert rolling_error(RobotParams(shape=spec, friction=10.0), backend=backend) < 1e-3
 
 
 def rocking_loss(spec, dt, backend):
