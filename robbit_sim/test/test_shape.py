@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from robbit_sim.physics import RobotParams, Simulator
+from robbit_sim.physics import RobotParams, Simulator, rolling_state, stance_acceleration
+from robbit_sim.physics import takeoff_energy as stance_energy
 from robbit_sim.physics.shape import Ellipse, OffCentredDisc, check_shape_spec, parse_shape
 from robbit_sim.physics.simulator import BACKENDS
 
@@ -80,12 +81,6 @@ def test_roll_distance_is_the_integral_of_sigma_y(shape, phi0, dphi):
     assert shape.roll_distance(phi0, phi0 + dphi) == pytest.approx(ref, abs=1e-11)
 
 
-def rolling_ellipse(shape, phi, phi_dot, x=0.0):
-    """(q, u) of the body rolling without slip: contact point on the ground, at rest."""
-    sx, sy = shape.support(math.sin(phi), math.cos(phi))
-    return np.array([x, -sy, phi, 0.0]), np.array([sy * phi_dot, -sx * phi_dot, phi_dot, 0.0])
-
-
 def eq15(p, shape, torque):
     """Rolling ODE of any foot: J phi'' + 1/2 J' phi'^2 + V' = -T (docs/model.md)."""
     m = p.mass
@@ -116,6 +111,15 @@ def test_rolling_ode_conserves_energy_and_h(spec):
         h = energy(p, shape, sol.y[0], sol.y[1]) + torque * sol.y[0]  # eq 15's invariant
         assert np.ptp(h) < 1e-9
         assert np.ptp(sol.y[0]) > 0.2
+        # physics.stance has the same closed forms
+        phi, w = sol.y
+        np.testing.assert_allclose(
+            stance_acceleration(p, phi, w, torque),
+            [eq15(p, shape, torque)(0.0, z)[1] for z in sol.y.T],
+            rtol=1e-12,
+            atol=1e-12,
+        )
+        np.testing.assert_allclose(stance_energy(p, phi, w), energy(p, shape, phi, w), rtol=1e-12)
 
 
 def rolling_error(p, phi0=0.2, w0=-3.0, torque=0.16, backend='numba'):
@@ -123,7 +127,7 @@ def rolling_error(p, phi0=0.2, w0=-3.0, torque=0.16, backend='numba'):
     that the contact holds and, every 50 steps, that its body point does not move."""
     shape = p.foot()
     sim = Simulator(p, backend=backend)
-    sim.set_state(*rolling_ellipse(shape, phi0, w0))
+    sim.set_state(*rolling_state(p, phi0, w0))
     steps = round(1.0 / p.dt)
     phi = np.empty(steps + 1)
     phi[0] = phi0
@@ -163,9 +167,8 @@ def rocking_loss(spec, dt, backend):
     """Relative energy lost over 1 s of rocking without slip with T = 0, no brake; asserts
     that no 10-step stretch gains energy."""
     p = RobotParams(shape=spec, friction=10.0, dt=dt)
-    shape = p.foot()
     sim = Simulator(p, n=2, backend=backend)
-    starts = [rolling_ellipse(shape, 0.5, 0.0), rolling_ellipse(shape, -0.2, 2.5)]
+    starts = [rolling_state(p, 0.5, 0.0), rolling_state(p, -0.2, 2.5)]
     sim.set_state(np.array([s[0] for s in starts]), np.array([s[1] for s in starts]))
     E0 = sim.energy()
     prev = E0
