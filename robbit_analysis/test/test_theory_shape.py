@@ -134,3 +134,52 @@ def test_bad_shape_is_refused():
         MapParams.default(shape='ellipse:0.1:0.3')
     with pytest.raises(ValueError, match='ellipse:A:B'):
         MapParams.default(shape='oval')
+
+
+def test_shape_option_of_the_clis(tmp_path, capsys):
+    """--shape ellipse:R:R gives the disc's fixed points and sweep rows (to round-off); an
+    ellipse differs; bad and unstable shapes stop both tools with the reason."""
+    import csv
+
+    from robbit_analysis import fixed_points_cli, sweep
+
+    def fixed_points(shape):
+        out = tmp_path / f'fp-{shape}'
+        argv = ['--angle', '-0.6:-0.5:2', '--energy', '0.3:0.5:2', '--out', str(out)]
+        argv += ['--shape', shape, '--no-plot', '--no-progress', '--no-classify']
+        assert fixed_points_cli.main(argv) == 0
+        return fixed_points_cli.read_csv(out / 'fixed_points.csv')
+
+    def sweep_rows(shape):
+        out = tmp_path / f'sweep-{shape}'
+        argv = ['--torque', '0.2:0.3:2', '--impulse-limit', '0.05', '--duration', '2']
+        argv += ['--window', '1', '--shape', shape, '--out', str(out), '--no-plot']
+        assert sweep.main([*argv, '--no-progress']) == 0
+        with open(out / 'sweep.csv') as f:
+            return list(csv.DictReader(f))
+
+    disc, round_, wide = (
+        fixed_points(s) for s in ('disc', 'ellipse:0.2:0.2', 'ellipse:0.24:0.18')
+    )
+    np.testing.assert_allclose(round_.torque, disc.torque, rtol=1e-8)
+    np.testing.assert_array_equal(round_.status, disc.status)
+    # tilting the wide ellipse off its flat bottom lifts the CoM more: the same take-off energy
+    # leaves less (or no) kinetic energy at these angles
+    assert (wide.status == 'energy_below_posture').sum() > (
+        disc.status == 'energy_below_posture'
+    ).sum()
+    rows = {s: sweep_rows(s) for s in ('disc', 'ellipse:0.2:0.2', 'ellipse:0.24:0.18')}
+    for a, b in zip(rows['disc'], rows['ellipse:0.2:0.2'], strict=True):
+        assert float(a['speed']) == pytest.approx(float(b['speed']), rel=1e-6)
+    assert float(rows['ellipse:0.24:0.18'][0]['speed']) != pytest.approx(
+        float(rows['disc'][0]['speed']), rel=1e-3
+    )
+    for tool, argv in (
+        (sweep.main, ['--torque', '0.2', '--impulse-limit', '0.05', '--duration', '1']),
+        (fixed_points_cli.main, ['--angle', '-0.5', '--energy', '0.3']),
+    ):
+        for shape, reason in (('ellipse:0.2', "'ellipse:A:B'"), ('ellipse:0.1:0.3', 'unstable')):
+            with pytest.raises(SystemExit) as exc:
+                tool([*argv, '--shape', shape, '--out', str(tmp_path / 'never')])
+            assert exc.value.code == 2
+            assert reason in capsys.readouterr().err
