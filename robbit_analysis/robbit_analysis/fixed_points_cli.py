@@ -2,7 +2,7 @@
 
     robbit-fixed-points --angle -1.4:-0.1:150 --energy 0.05:1.5:150 --out DIR
 
-Writes DIR/fixed_points.csv (DESIGN.md section 6 columns first: takeoff_angle,
+Writes DIR/fixed_points.csv (docs/design.md §6 columns first: takeoff_angle,
 takeoff_energy, torque, impulse_limit, eig_max_abs, status; then orbit, phi_dot, residual,
 eig_step_change, speed, impulse_per_distance, period, flight_fraction) and the maps
 DIR/fp_torque.png (paper Fig 4a), DIR/fp_impulse.png (Fig 4b) and DIR/fp_stability.png
@@ -19,7 +19,12 @@ import time
 
 import numpy as np
 
-from robbit_analysis.sweep import add_shape_argument, parse_range, robot_or_error
+from robbit_analysis.sweep import (
+    add_mass_model_argument,
+    add_shape_argument,
+    parse_range,
+    robot_or_error,
+)
 from robbit_analysis.theory.fixed_points import FixedPointGrid, fixed_point_grid
 from robbit_analysis.theory.return_map import TORQUE_REFERENCES, MapParams
 
@@ -165,12 +170,7 @@ def build_parser():
         help="side of the gear the torques T* are given on: 'flywheel' (default) or 'motor' "
         '(the flywheel gets gear_ratio x T)',
     )
-    parser.add_argument(
-        '--mass-model',
-        choices=('total', 'body'),
-        default='total',
-        help="translational mass: 'total' m_S + m_R (default), 'body' m_S",
-    )
+    add_mass_model_argument(parser)
     add_shape_argument(parser)
     parser.add_argument(
         '--no-classify',

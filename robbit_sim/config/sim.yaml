@@ -1,13 +1,13 @@
 # sim_node: every parameter with its default (declared, with descriptions and ranges, in
 # robbit_sim/sim_params.py; `ros2 param describe /robbit/sim_node <name>` shows them).
 # Comment: [unit] [range] or (choices); read-only ones can only be set at start-up.
-# Physics (paper Table I) and device values tagged [U] in the research are unverified.
+# Physics (paper Table I) and device values tagged [U] in docs/hardware.md are unverified.
 /**/sim_node:
   ros__parameters:
     pacing: 'realtime'                    # (realtime | max | lockstep)
     realtime_factor: 1.0                  # [1] [0.01, 100]
     lockstep_timeout: 1.0                 # [s] [0.001, 600]
-    lockstep_command_delay: 2             # [periods] [0, 100]
+    lockstep_command_delay: 4             # [periods] [0, 100]
     lockstep_resend_period: 0.05          # [s] [0.001, 10]
     autostart: true                       # read-only
     wait_for_clock_subscribers: 0         # [0, 1000] read-only

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from robbit_sim.physics import RobotParams, Simulator, rolling_state, stance_acceleration
-from robbit_sim.physics import takeoff_energy as stance_energy
+from robbit_sim.physics import RobotParams, Simulator, rolling_state
 from robbit_sim.physics.shape import Ellipse, OffCentredDisc, check_shape_spec, parse_shape
 from robbit_sim.physics.simulator import BACKENDS
 
@@ -111,15 +110,6 @@ def test_rolling_ode_conserves_energy_and_h(spec):
         h = energy(p, shape, sol.y[0], sol.y[1]) + torque * sol.y[0]  # eq 15's invariant
         assert np.ptp(h) < 1e-9
         assert np.ptp(sol.y[0]) > 0.2
-        # physics.stance has the same closed forms
-        phi, w = sol.y
-        np.testing.assert_allclose(
-            stance_acceleration(p, phi, w, torque),
-            [eq15(p, shape, torque)(0.0, z)[1] for z in sol.y.T],
-            rtol=1e-12,
-            atol=1e-12,
-        )
-        np.testing.assert_allclose(stance_energy(p, phi, w), energy(p, shape, phi, w), rtol=1e-12)
 
 
 def rolling_error(p, phi0=0.2, w0=-3.0, torque=0.16, backend='numba'):

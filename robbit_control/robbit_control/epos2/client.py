@@ -1,6 +1,5 @@
 """Host side of the EPOS2 serial link (pyserial): ReadObject / WriteObject with timeouts and
-retries, over the V1 RS232 handshake or the V2 USB framing (research hardware_protocols.md
-§1.3, §1.7, §1.12).
+retries, over the V1 RS232 handshake or the V2 USB framing (docs/hardware.md).
 
 One transaction at a time under a lock.  Link-level failures (timeout, 'F', bad CRC, a
 stray byte) are retried up to ``retries`` times; an abort code from the device is not (it
@@ -15,18 +14,15 @@ from __future__ import annotations
 from collections import deque
 import contextlib
 from dataclasses import dataclass, field
-import termios
 import threading
 import time
 
 import serial
 
-from . import framing
-from .framing import ANSWER_OPCODE, FRAMING_V1, FRAMING_V2, NEG_ACK, OK_ACK
-from .objects import ObjectDef, abort_text, decode, encode
-
-# a dead pty raises termios.error, which is not an OSError
-PORT_ERRORS = (serial.SerialException, OSError, termios.error)
+from robbit_control.serial_port import PORT_ERRORS
+from robbit_protocols.epos2 import framing
+from robbit_protocols.epos2.framing import ANSWER_OPCODE, FRAMING_V1, FRAMING_V2, NEG_ACK, OK_ACK
+from robbit_protocols.epos2.objects import ObjectDef, abort_text, decode, encode
 
 _O = bytes((OK_ACK,))
 _F = bytes((NEG_ACK,))
@@ -140,7 +136,7 @@ class Epos2Client:
                 )
             except (serial.SerialException, OSError, ValueError) as exc:
                 raise Epos2LinkError(f'cannot open EPOS2 port {self.port}: {exc}') from exc
-            # real ttyS/ttyUSB only; a pty refuses with ValueError (research §1.11)
+            # real ttyS/ttyUSB only; a pty refuses with ValueError (docs/hardware.md)
             with contextlib.suppress(ValueError, OSError, AttributeError, NotImplementedError):
                 ser.set_low_latency_mode(True)
             self._serial = ser
