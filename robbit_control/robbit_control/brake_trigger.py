@@ -1,25 +1,34 @@
 """brake_trigger: the momentum-stored-impulse cycle on the encoder stream (paper II-C, V).
 
-At every ``encoder`` sample the ROS-free :class:`~robbit_control.msi.MsiCycle` decides the
-torque setpoint (``motor/torque_setpoint``) and the brake level; a brake change goes out first
+At every ``encoder`` sample the ROS-free cycle decides the torque setpoint
+(``motor/torque_setpoint``) and the brake level; a brake change goes out first
 through the servo link (``hw/servo/command`` pulse width) and on ``brake/command``, and each
 trigger is published as a BrakeEvent on ``brake/events`` (transient local). Every output
 carries the stamp of the encoder sample that caused it, so a trace can follow a sample through
-the graph.
+the graph. ``trigger: compensated`` (default,
+:class:`~robbit_control.lock_prediction.CompensatedCycle`) sends the brake command ahead of
+the torque cut so that the impulse at the servo's lock is dzeta_lim; ``trigger: plain`` is
+the paper's trigger (:class:`~robbit_control.msi.MsiCycle`: brake and torque cut on the first
+sample at the limit).
 
 The setpoint goes out when it changes and otherwise every ``setpoint_heartbeat`` s of sim time
 (:mod:`robbit_common.heartbeat`), so motor_driver's watchdog sees a live stream at a fraction of
 the encoder rate; ``setpoint_heartbeat: 0`` answers every sample (lockstep pacing needs that).
 
-Safety: when no encoder sample came for ``encoder_timeout`` (sim time), the torque goes to
-zero and the brake to ``stale_brake`` (default release: with no speed reading a lock would
-throw an unknown impulse) until samples return; the cycle then restarts with a fresh stance.
+Safety: when no encoder sample came for ``encoder_timeout`` (sim time), or the sim time of the
+last sample has not moved for ``encoder_wall_timeout`` of wall time (the clock stopped), the
+torque goes to zero and the brake to ``stale_brake`` (default release: with no speed reading a
+lock would throw an unknown impulse) until samples return; the cycle then restarts with a fresh
+stance (discharging first when the flywheel is already past the trigger speed: msi.py).
 ``~/enable`` (std_srvs/SetBool) stops and restarts the cycle.
 """
 
 from __future__ import annotations
 
+import time
+
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -34,7 +43,7 @@ from robbit_common.polled import SAMPLE_READER_QOS
 from robbit_common.published import CountedPublishers
 from robbit_common.qos import contract_qos
 from robbit_control.brake_logic import BrakeLogic
-from robbit_control.driver_main import run_driver, safe_steps
+from robbit_control.driver_main import run_driver, safe_steps, stamp_after
 from robbit_control.links import (
     PULSE_MAX_US,
     PULSE_MIN_US,
@@ -43,8 +52,9 @@ from robbit_control.links import (
     make_servo_link,
     unused_parameters,
 )
-from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
-from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
+from robbit_control.lock_prediction import TRIGGERS, CompensationParams, make_cycle
+from robbit_control.motor import TORQUE_REFERENCES, StallWatch, flywheel_torque
+from robbit_control.msi import MsiParams, impulse_gain
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
 STALE_BRAKE_STATES = ('release', 'engage')
@@ -65,6 +75,15 @@ CYCLE_PARAMETERS = frozenset(
         'gear_ratio',
     )
 )
+# The compensated trigger's servo and sensing timing (CompensationParams fields).
+COMPENSATION_PARAMETERS = (
+    'servo_travel_time',
+    'servo_frame_period',
+    'servo_latency',
+    'encoder_delay',
+    'torque_delay',
+    'ramp_window',
+)
 
 
 def _stamp_seconds(stamp) -> float:
@@ -80,7 +99,10 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self._declare_parameters()
         self.logic = BrakeLogic(
-            MsiCycle(self._msi_params(), n=1), bool(self.get_parameter('enabled').value)
+            make_cycle(
+                self.get_parameter('trigger').value, self._msi_params(), self._compensation()
+            ),
+            bool(self.get_parameter('enabled').value),
         )
         self._setpoint = MotorCommand()
         self._brake_msg = BrakeCommand()
@@ -103,11 +125,17 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self.create_service(SetBool, '~/enable', self._on_enable)
         # Staleness in sim time: a node-clock timer (DDS deadlines count wall time).
         self.create_timer(max(0.001, value('encoder_timeout').value / 4.0), self._check_encoder)
+        # ... and in wall time, which still runs when the clock stops (10 Hz, no per-sample work)
+        self._wall_watch = StallWatch(value('encoder_wall_timeout').value)
+        self.create_timer(
+            0.1, self._check_encoder_wall, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.add_post_set_parameters_callback(self._apply_parameters)
         p = self.logic.cycle.params
         self.get_logger().info(
-            f'T {float(p.torque):g} N*m (flywheel), impulse limit {float(p.impulse_limit):g} '
-            f'N*m*s (at {float(p.trigger_speed):.2f} rad/s), hold {p.hold_time:g} s, release '
+            f'{value("trigger").value} trigger, T {float(p.torque):g} N*m (flywheel), impulse '
+            f'limit {float(p.impulse_limit):g} N*m*s (at {float(p.trigger_speed):.2f} rad/s), '
+            f'hold {p.hold_time:g} s, release '
             f'after {p.release_delay:g} s, servo {value("servo_link").value} '
             f'{value("servo_engage_us").value}/{value("servo_release_us").value} us, '
             f'{"enabled" if self.logic.enabled else "disabled"}'
@@ -160,7 +188,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'torque_reference',
-            'flywheel',
+            'motor',
             'side of the gear torque is given on',
             choices=TORQUE_REFERENCES,
         )
@@ -172,6 +200,68 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             low=0.1,
             high=100.0,
             read_only=True,
+        )
+        declare(
+            self,
+            'trigger',
+            'compensated',
+            'compensated: the brake command goes out ahead so that the impulse at the lock is '
+            "impulse_limit (servo model + ramp of omega_rel); plain: the paper's trigger, brake "
+            'and torque cut on the first sample at the limit',
+            read_only=True,
+            choices=TRIGGERS,
+        )
+        declare(
+            self,
+            'servo_travel_time',
+            0.057,
+            'compensated: brake plate travel release -> engage [s] (sim servo: 57 ms)',
+            low=0.0,
+            high=1.0,
+        )
+        declare(
+            self,
+            'servo_frame_period',
+            0.02,
+            'compensated: the servo takes a new pulse width at frame boundaries this far apart '
+            '[s] (20 ms; 0: at once); the frame phase is learnt from each lock',
+            low=0.0,
+            high=0.1,
+        )
+        declare(
+            self,
+            'servo_latency',
+            0.002,
+            'compensated: brake command sample -> pulse width at the servo [s] (realtime graph '
+            '~1-2 ms; a few ms off changes the lock impulse by < 0.5 %)',
+            low=0.0,
+            high=0.5,
+        )
+        declare(
+            self,
+            'encoder_delay',
+            0.0025,
+            'compensated: the encoder speed lags the true one by this [s] (half the EPOS2 5 ms '
+            'velocity window)',
+            low=0.0,
+            high=0.5,
+        )
+        declare(
+            self,
+            'torque_delay',
+            0.0025,
+            'compensated: setpoint sample -> torque at the flywheel [s] (transport + the EPOS2 '
+            '0.5 ms current loop)',
+            low=0.0,
+            high=0.5,
+        )
+        declare(
+            self,
+            'ramp_window',
+            0.015,
+            'compensated: time constant of the least-squares ramp of omega_rel [s]',
+            low=0.001,
+            high=1.0,
         )
         declare(
             self,
@@ -217,6 +307,15 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         )
         declare(
             self,
+            'encoder_wall_timeout',
+            0.5,
+            'the same in wall time: the sim time of the last sample has not moved for this long '
+            '(the clock or the samples stopped) [s, wall time]; 0: off (lockstep)',
+            low=0.0,
+            high=60.0,
+        )
+        declare(
+            self,
             'stale_brake',
             'release',
             'brake state while the encoder is stale',
@@ -238,6 +337,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             params,
             {
                 'torque_reference': TORQUE_REFERENCES,
+                'trigger': TRIGGERS,
                 'servo_link': tuple(SERVO_LINKS),
                 'stale_brake': STALE_BRAKE_STATES,
             },
@@ -282,6 +382,13 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             impulse_gain=impulse_gain(values['inertia_body'], values['inertia_flywheel']),
         )
 
+    def _compensation(self) -> CompensationParams:
+        value = self.get_parameter
+        return CompensationParams(
+            **{name: value(name).value for name in COMPENSATION_PARAMETERS},
+            inertia_flywheel=value('inertia_flywheel').value,
+        )
+
     def _apply_parameters(self, params) -> None:
         names = {param.name for param in params}
         for param in params:
@@ -289,6 +396,13 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
                 self._set_enabled(bool(param.value), 'parameter enabled')
         if names & CYCLE_PARAMETERS:
             self.logic.cycle.params = self._msi_params()
+        if hasattr(self.logic.cycle, 'compensation') and names & {
+            *COMPENSATION_PARAMETERS,
+            'inertia_flywheel',
+        }:
+            self.logic.cycle.compensation = self._compensation()
+        if 'encoder_wall_timeout' in names:
+            self._wall_watch.timeout = self.get_parameter('encoder_wall_timeout').value
         if 'setpoint_heartbeat' in names:
             self._setpoint_due.heartbeat = self.get_parameter('setpoint_heartbeat').value
         if names & {'servo_engage_us', 'servo_release_us'}:
@@ -362,11 +476,26 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         )
         if step is None:
             return
+        self._go_stale(step, f'no sample for {step.elapsed:.3f} s', stale_brake)
+
+    def _check_encoder_wall(self) -> None:
+        watch = self._wall_watch
+        if not watch.check(self.logic.last_sample, time.monotonic()):
+            return
+        stale_brake = self.get_parameter('stale_brake').value
+        now = self._now()
+        step = self.logic.go_stale(now, stale_brake == 'engage')
+        self._go_stale(
+            step,
+            f'no new sample in {watch.timeout:g} s of wall time (sim time {now:.3f} s: the '
+            'clock or the encoder stopped)',
+            stale_brake,
+        )
+
+    def _go_stale(self, step, why: str, stale_brake: str) -> None:
         stamp = self.get_clock().now().to_msg()
         if step.newly_stale:
-            self.get_logger().error(
-                f'encoder stale: no sample for {step.elapsed:.3f} s; torque 0, brake {stale_brake}'
-            )
+            self.get_logger().error(f'encoder stale: {why}; torque 0, brake {stale_brake}')
         if step.brake is not None:
             self._set_brake(step.brake, stamp)
         self._set_torque(0.0, stamp)
@@ -398,7 +527,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
 
     def stop(self) -> None:
         """Torque 0 and brake released before the node goes (each step on its own)."""
-        stamp = self.get_clock().now().to_msg()
+        stamp = stamp_after(self.get_clock().now().to_msg(), self._setpoint.header.stamp)
         safe_steps(
             self,
             lambda: self._set_torque(0.0, stamp),
