@@ -235,35 +235,28 @@ def test_interrupted_sweep_resumes(tmp_path):
     done_before = sorted(p.name for p in (out / 'chunks').glob('chunk-*.csv'))
     assert 1 <= len(done_before) < 4, 'the run was not interrupted mid-way'
     stamps = {name: (out / 'chunks' / name).stat().st_mtime_ns for name in done_before}
-    rows, computed = sweep.run_sweep(
-        np.linspace(0.16, 0.3, 4),
-        np.full(4, 0.055),
-        duration=1.5,
-        out_dir=out,
-        window=0.5,
-        chunk_size=1,
-        workers=1,
-        progress=False,
-        robot={'brake_model': 'ideal', 'mass_model': 'total'},
-        torque_reference='flywheel',
-    )
+
+    def run(out_dir):
+        return sweep.run_sweep(
+            np.linspace(0.16, 0.3, 4),
+            np.full(4, 0.055),
+            duration=1.5,
+            out_dir=out_dir,
+            window=0.5,
+            chunk_size=1,
+            workers=1,
+            progress=False,
+            robot={'brake_model': 'ideal', 'mass_model': 'total'},
+            torque_reference='flywheel',
+        )
+
+    rows, computed = run(out)
     finished = {int(name[6:11]) for name in done_before}
     assert set(computed) == set(range(4)) - finished
     for name, stamp in stamps.items():
         assert (out / 'chunks' / name).stat().st_mtime_ns == stamp
     assert len(rows) == 4
     # A fresh run of the same sweep gives the same table as the resumed one.
-    fresh, _ = sweep.run_sweep(
-        np.linspace(0.16, 0.3, 4),
-        np.full(4, 0.055),
-        duration=1.5,
-        out_dir=tmp_path / 'fresh',
-        window=0.5,
-        chunk_size=1,
-        workers=1,
-        progress=False,
-        robot={'brake_model': 'ideal', 'mass_model': 'total'},
-        torque_reference='flywheel',
-    )
+    fresh, _ = run(tmp_path / 'fresh')
     assert fresh == rows
     assert _read(out / 'sweep.csv') == rows
