@@ -1,19 +1,15 @@
 """The `main()` of the two drivers: spin until Ctrl-C/SIGTERM, then make the hardware safe.
 
 rclpy's own SIGINT handler would shut the context down before `finally` could still publish
-the zero-torque/zero-current command, so the drivers take the signals themselves. SIGINT and
-SIGTERM only set a flag, and the loop spins with a timeout and leaves when it is set: an
-exception raised from the handler (the KeyboardInterrupt of Python's default handler) lands
-wherever the interpreter happens to be, and inside a callback dispatched by the C++ events
-executor it came out as `RuntimeError: Unable to convert call argument '0' to Python object`
-or a "timers callback" exception, exit 1 (issue 13 item 4). `node.stop()` runs on every way
-out, its steps each guarded, so a serial link is made safe even when the ROS context is gone.
+the zero-torque/zero-current command, so the drivers take the signals themselves and spin with
+a timeout (with rclpy's handler off, Ctrl-C is only raised when a wait returns, and under sim
+time nothing else may wake it). `node.stop()` runs on every way out, its steps each guarded,
+so a serial link is made safe even when the ROS context is already gone.
 """
 
 from __future__ import annotations
 
 import signal
-import threading
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -21,18 +17,6 @@ from rclpy.signals import SignalHandlerOptions
 
 from robbit_common import params
 from robbit_common.params import STARTUP_ERRORS, make_executor, startup_failed
-
-
-def stamp_after(now, last):
-    """A shutdown command's stamp: the node clock, but never before the last command's stamp
-    (+1 ns). Commands carry their sample's stamp, finer than the 100 Hz /clock, so "now" can
-    be earlier, and a bag (log time = stamp) would then show the zero before the last current
-    and the run ending with the motor on."""
-    if (now.sec, now.nanosec) > (last.sec, last.nanosec):
-        return now
-    later = type(last)()
-    later.sec, later.nanosec = divmod(last.sec * 1_000_000_000 + last.nanosec + 1, 1_000_000_000)
-    return later
 
 
 def safe_steps(node, *steps) -> None:
@@ -49,9 +33,7 @@ def run_driver(node_class, node_name: str, args=None) -> None:
         params.init(node_name, args, signal_handler_options=SignalHandlerOptions.NO)
     except STARTUP_ERRORS as exc:
         startup_failed(node_name, exc)
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     node = None
     try:
         try:
@@ -61,7 +43,7 @@ def run_driver(node_class, node_name: str, args=None) -> None:
         except (*STARTUP_ERRORS, ValueError) as exc:
             # A rejected start-up value (YAML or -p): one FATAL line, exit 1, no traceback.
             startup_failed(node_name, exc)
-        while rclpy.ok() and not stop.is_set():
+        while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

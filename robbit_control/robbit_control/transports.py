@@ -68,9 +68,7 @@ class TopicMotorTransport:
 
     def close(self, timeout: float = 0.5) -> None:
         """Zero current, waiting (up to ``timeout`` s wall) until the subscribers acked it."""
-        from robbit_control.driver_main import stamp_after
-
-        self.send(0, stamp_after(self._node.get_clock().now().to_msg(), self._msg.header.stamp))
+        self.send(0)
         self._pub.wait_for_all_acked(Duration(seconds=timeout))
 
 
