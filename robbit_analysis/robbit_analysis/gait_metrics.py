@@ -26,6 +26,7 @@ import math
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.qos import (
     QoSDurabilityPolicy,
     QoSHistoryPolicy,
@@ -144,7 +145,12 @@ class GaitMetricsNode(CountedPublishers, RobbitNode):
         )
 
     def _validate(self, params):
-        return robbit_params.check_choices(params, {'source': SOURCES})
+        for param in params:
+            if param.name == 'source' and param.value not in SOURCES:
+                return SetParametersResult(
+                    successful=False, reason=f'source must be one of {SOURCES}'
+                )
+        return SetParametersResult(successful=True)
 
     def poll(self) -> None:
         """Take every queued brake, sim/state and mocap/pose (oldest first) into the windows."""

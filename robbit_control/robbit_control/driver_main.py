@@ -1,15 +1,20 @@
 """The `main()` of the two drivers: spin until Ctrl-C/SIGTERM, then make the hardware safe.
 
 rclpy's own SIGINT handler would shut the context down before `finally` could still publish
-the zero-torque/zero-current command, so the drivers take the signals themselves and spin with
-a timeout (with rclpy's handler off, Ctrl-C is only raised when a wait returns, and under sim
-time nothing else may wake it). `node.stop()` runs on every way out, its steps each guarded,
-so a serial link is made safe even when the ROS context is already gone.
+the zero-torque/zero-current command, so the drivers take the signals themselves. SIGINT and
+SIGTERM only set a flag, and the loop spins with a timeout and leaves when it is set: an
+exception raised from the handler (Python's KeyboardInterrupt) lands wherever the interpreter
+happens to be, and inside a callback dispatched by the C++ events executor it came out as
+`RuntimeError: Unable to convert call argument '0' to Python object`, exit 1, or the driver
+did not stop within 10 s (issue 13 item 4; the fix is from the faults branch). `node.stop()`
+runs on every way out, its steps each guarded, so a serial link is made safe even when the
+ROS context is already gone.
 """
 
 from __future__ import annotations
 
 import signal
+import threading
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -33,7 +38,9 @@ def run_driver(node_class, node_name: str, args=None) -> None:
         params.init(node_name, args, signal_handler_options=SignalHandlerOptions.NO)
     except STARTUP_ERRORS as exc:
         startup_failed(node_name, exc)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     node = None
     try:
         try:
@@ -43,7 +50,7 @@ def run_driver(node_class, node_name: str, args=None) -> None:
         except (*STARTUP_ERRORS, ValueError) as exc:
             # A rejected start-up value (YAML or -p): one FATAL line, exit 1, no traceback.
             startup_failed(node_name, exc)
-        while rclpy.ok():
+        while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
