@@ -530,10 +530,13 @@ class ViewNode:
                 self.param_values.update(values)
                 self._publish_parameters(values)
                 return
-        if now >= self._next_param_poll and self.controller.services_are_ready():
-            self._param_future = self.controller.get_parameters(list(TUNABLE))
-            self._param_sent = now
-        self._next_param_poll = now + 1.0
+        if now >= self._next_param_poll:
+            # (pushed back only when due: set at every frame, it never came due again if
+            # brake_trigger's services were not discovered by the view's first frame)
+            self._next_param_poll = now + 1.0
+            if self.controller.services_are_ready():
+                self._param_future = self.controller.get_parameters(list(TUNABLE))
+                self._param_sent = now
 
     def current_parameters(self, names=()):
         from foxglove.websocket import Parameter
