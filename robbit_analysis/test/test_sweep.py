@@ -210,6 +210,9 @@ def test_interrupted_sweep_resumes(tmp_path):
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        # a test run started in the background by a shell inherits SIGINT ignored, and Python
+        # then keeps it ignored: the sweep ran to its end (the test failed only in such runs)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     first = out / 'chunks' / 'chunk-00000.csv'
     deadline = time.monotonic() + 60
