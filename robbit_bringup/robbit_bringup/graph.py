@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import os
 
 from robbit_common import topics
+from robbit_common.ros_args import format_parameter
 
 NAMESPACE = topics.NAMESPACE
 # The nodes on the sample -> brake path: in realtime pacing the stack starts them with real-time
@@ -211,11 +212,3 @@ def ros_arguments(node: NodeSpec, params_file: str | None, overrides=()) -> list
     for key, value in (*node.parameters, *overrides):
         args += ['-p', f'{key}:={format_parameter(value)}']
     return args
-
-
-def format_parameter(value) -> str:
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, (list, tuple)):
-        return '[' + ','.join(format_parameter(v) for v in value) + ']'
-    return str(value)

@@ -21,6 +21,8 @@ import time
 
 from ament_index_python.packages import get_package_prefix
 
+from robbit_common.ros_args import format_parameter
+
 
 def claim_domain_id(first: int = 1, last: int = 100):
     """Claim a free ROS_DOMAIN_ID in first..last and set it in os.environ.
@@ -59,7 +61,7 @@ class RosProcess:
         cmd = [str(resolve_executable(package, executable)), *args]
         if params:
             cmd += ['--ros-args'] + [
-                item for k, v in params.items() for item in ('-p', f'{k}:={_param(v)}')
+                item for k, v in params.items() for item in ('-p', f'{k}:={format_parameter(v)}')
             ]
         log_dir = pathlib.Path(log_dir or '/tmp')
         self.log_path = log_dir / f'{package}.{executable}.{os.getpid()}.{time.monotonic_ns()}.log'
@@ -90,14 +92,6 @@ class RosProcess:
                 self.proc.wait(5)
         self._log.close()
         return self.proc.returncode
-
-
-def _param(value) -> str:
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, (list, tuple)):
-        return '[' + ','.join(_param(v) for v in value) + ']'
-    return str(value)
 
 
 class TestNode:
