@@ -72,13 +72,16 @@ def test_lockstep_runs_give_identical_brake_times(tmp_path):
         assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
         events = brake_events(tmp_path / f'{name}.mcap')
         # the run is 5 s of sim time; the sim steps on a little while the stack stops it, and
-        # how far depends on wall timing: only the brakes within the 5 s are the run's
+        # how far depends on wall timing: only the brakes within the 5 s are the run's.
+        # Sorted: the bag holds them in arrival order, and a reliable event whose first
+        # delivery was lost (two participants that discovered each other late on a loaded
+        # host) comes with the writer's next heartbeat, up to 3 s later (CI: 0.571 s after 3.505 s)
         times.append(
-            [
+            sorted(
                 (e.header.stamp.sec, e.header.stamp.nanosec)
                 for e in events
                 if (e.header.stamp.sec, e.header.stamp.nanosec) < (5, 0)
-            ]
+            )
         )
     assert len(times[0]) >= 2
     assert times[0] == times[1]
