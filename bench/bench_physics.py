@@ -3,7 +3,8 @@
 Prints figures, asserts nothing about time. Measured in the same run:
 
 - one robot: the numpy reference `Simulator.step`, the compiled `Simulator.run` (many steps per
-  call, constant torque: the rocking stance), and the compiled sweep chunk with the MSI cycle;
+  call, constant torque: the rocking stance), the same with the ellipse foot (ELLIPSE), and
+  the compiled sweep chunk with the MSI cycle;
 - a batch of 900 with the MSI control cycle (the paper's Fig 7 grid, 30 × 30 over torque
   0.1-0.3 N·m and impulse limit 0.04-0.07 N·m·s), compiled on 1 and on 2 threads, and the
   numpy reference (Simulator + MsiCycle, a short stretch, projected);
@@ -33,6 +34,7 @@ from robbit_sim.physics import RobotParams, Simulator, compiled
 HERE = Path(__file__).resolve().parent
 MJCF = HERE / 'robbit_mujoco.xml'
 TORQUE = 0.16  # N·m, the one-robot load (rocking stance)
+ELLIPSE = 'ellipse:0.24:0.18'  # foot of the ellipse figure (the disc is the default)
 
 
 def best_of(fn, repeats=3):
@@ -221,11 +223,13 @@ def main() -> None:
 
     ref1 = bench_single_numpy(params)
     one = bench_single_compiled(params, args.single_steps)
+    one_ellipse = bench_single_compiled(params.replace(shape=ELLIPSE), args.single_steps)
     one_msi = bench_single_msi(params, args.single_steps * params.dt)
     mj = None if args.no_mujoco else bench_mujoco(args.single_steps)
     print('one robot, steps/s')
     print(f'  numpy Simulator.step (reference)      {1 / ref1 / 1e3:10.1f} k')
     print(f'  compiled Simulator.run, torque held   {1 / one / 1e6:10.2f} M  (target >= 20 M)')
+    print(f'  compiled Simulator.run, {ELLIPSE} {1 / one_ellipse / 1e6:7.2f} M')
     print(f'  compiled chunk with the MSI cycle     {1 / one_msi / 1e6:10.2f} M')
     print(f'  ratio compiled / numpy                {ref1 / one:10.0f} x')
     if mj:

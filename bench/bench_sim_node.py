@@ -32,7 +32,7 @@ import sys, time
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
-from robbit_control.polled import PolledGroup, never_dispatched, take_all
+from robbit_common.polled import PolledGroup, never_dispatched, take_all
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, RobotState
 rclpy.init()
 node = rclpy.create_node('bench_subscriber', namespace='/robbit')

@@ -49,11 +49,8 @@ async def client_loop(port, stop: threading.Event, result: dict):
 
     client = await FoxgloveClient().connect(f'ws://127.0.0.1:{port}', timeout=120)
     try:
-        await client.receive_for(60, until=lambda: client.channel('/robbit/view/scene'))
-        await client.subscribe(*client.topics())
-        await client.receive_for(120, until=lambda: client.messages.get('/robbit/view/scene'))
+        n0 = await client.subscribe_all_once_flowing('/robbit/view/scene', 60, 120)
         start = time.monotonic()
-        n0 = len(client.messages['/robbit/view/scene'])
         while not stop.is_set():
             try:
                 await client.receive_for(0.5)

@@ -250,6 +250,16 @@ class FoxgloveClient:
     def topics(self) -> list[str]:
         return sorted(c['topic'] for c in self.channels.values())
 
+    async def subscribe_all_once_flowing(
+        self, topic: str, advertised_within: float, first_within: float
+    ) -> int:
+        """Wait for ``topic`` to be advertised, subscribe to every channel, wait for the
+        first ``topic`` message (the run has started) [s]; returns how many have come."""
+        await self.receive_for(advertised_within, until=lambda: self.channel(topic))
+        await self.subscribe(*self.topics())
+        await self.receive_for(first_within, until=lambda: self.messages.get(topic))
+        return len(self.messages[topic])
+
     def schema(self, topic: str) -> ProtoSchema:
         channel = self.channel(topic)
         assert channel['encoding'] == 'protobuf', channel

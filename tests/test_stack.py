@@ -34,6 +34,22 @@ def brake_events(bag):
         return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections)]
 
 
+def lock_impulses(bag, gain=3e-3 * 1.5e-3 / 4.5e-3):
+    """Impulse at each brake lock, sim truth: I_S*I_R/(I_S+I_R) * sim/state's flywheel speed
+    on the last state before each brake_locked rising edge [N*m*s]."""
+    from rosbags.highlevel import AnyReader
+
+    locks, prev = [], None
+    with AnyReader([bag]) as reader:
+        connections = [c for c in reader.connections if c.topic == '/robbit/sim/state']
+        for c, _, raw in reader.messages(connections):
+            msg = reader.deserialize(raw, c.msgtype)
+            if prev is not None and msg.brake_locked and not prev.brake_locked:
+                locks.append(gain * abs(prev.flywheel_velocity))
+            prev = msg
+    return locks
+
+
 def assert_no_child_left(pids):
     assert pids, 'the stack reported no child pids'
     for pid in pids:
@@ -85,6 +101,21 @@ def test_lockstep_runs_give_identical_brake_times(tmp_path):
         )
     assert len(times[0]) >= 2
     assert times[0] == times[1]
+
+
+def test_compensated_trigger_locks_at_the_limit_in_lockstep(tmp_path):
+    # issue 15: the impulse at the lock (sim truth), demo control, after the first two hops,
+    # within 2 % of dzeta_lim (bench/bench_lock_impulse.py measures the distribution)
+    out, summary, _ = run_stack(
+        tmp_path, '--duration', '6', '--pacing', 'lockstep',
+        '-p', 'sim_node:state_publish_rate:=1000.0',
+    )  # fmt: skip
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    limit = 0.059  # robbit.yaml's brake_trigger impulse_limit
+    locks = lock_impulses(tmp_path / 'run.mcap')
+    assert len(locks) >= 8, (locks, summary)
+    errors = [(impulse - limit) / limit for impulse in locks[2:]]
+    assert max(abs(e) for e in errors) <= 0.02, errors
 
 
 def test_stack_rejects_bad_arguments_in_one_line(tmp_path):

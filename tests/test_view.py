@@ -45,12 +45,9 @@ def _quat(d: dict) -> tuple:
 async def watch(port, seconds_of_frames=6.0):
     client = await FoxgloveClient().connect(f'ws://127.0.0.1:{port}', timeout=90)
     try:
-        await client.receive_for(30, until=lambda: client.channel('/robbit/view/scene'))
-        await client.subscribe(*client.topics())
-        # Wait for the run to start (the sim starts after the graph is connected).
-        await client.receive_for(90, until=lambda: client.messages.get('/robbit/view/scene'))
+        # the first frame: the run has started (the sim starts after the graph is connected)
+        n0 = await client.subscribe_all_once_flowing('/robbit/view/scene', 30, 90)
         first = time.monotonic()
-        n0 = len(client.messages['/robbit/view/scene'])
         await client.receive_for(seconds_of_frames)
         rate = (len(client.messages['/robbit/view/scene']) - n0) / (time.monotonic() - first)
         await client.get_parameters([])

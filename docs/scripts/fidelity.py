@@ -13,10 +13,17 @@ seconds. For each reading it runs
   9 x 7 grid) for 6 s each, as the experiments of Fig 12 (speed and dzeta/x over the last
   4 s), and their ratio to the inelastic cube of eq 21 at the same speed.
 
-Writes docs/img/fidelity_fig12.png and prints the markdown table of docs/fidelity.md.
+- the Fig 11 analogue: the CoM trajectories x, y, phi of the Fig 11 control over one control
+  cycle (brake to brake, in percent), the last ten cycles of 20 s from rest overlaid
+  (robbit_sim's Simulator driven by the MSI cycle at every physics step, as
+  docs/scripts/first_run.py).
+
+Writes docs/img/fidelity_fig12.png and docs/img/fidelity_fig11.png and prints the markdown
+table of docs/fidelity.md.
 Run: python docs/scripts/fidelity.py
 """
 
+import itertools
 import pathlib
 import sys
 
@@ -26,14 +33,17 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt
 import numpy as np
 
-from robbit_analysis.sweep import simulate_chunk
+from robbit_analysis.sweep import simulate_chunk, torque_scale
 from robbit_analysis.theory.cube import cube_line_for
-from robbit_sim.physics import RobotParams
+from robbit_control.msi import MsiCycle, MsiParams
+from robbit_sim.physics import RobotParams, Simulator
 
 HOLD = 0.1  # [s] torque off after a brake (sweep and stack default)
 DEMO = (0.16, 0.059)  # Fig 11 experiment control
 READINGS = [(ref, mass) for ref in ('flywheel', 'motor') for mass in ('total', 'body')]
 OUT = pathlib.Path(__file__).resolve().parents[1] / 'img' / 'fidelity_fig12.png'
+OUT_FIG11 = OUT.with_name('fidelity_fig11.png')
+CYCLES = 10  # Fig 11: the simulation's ten consecutive hops
 
 
 def settle_hops(times, tol=0.02):
@@ -94,7 +104,79 @@ def table_one_grid(reference, mass_model):
     )  # fmt: skip
 
 
+def trajectories(mass_model, references, duration=20.0):
+    """(t, x, y, phi) of the Fig 11 control from rest and the brake times, one robot per
+    torque reference (a row each), ideal sensing and brake."""
+    params = RobotParams(mass_model=mass_model)
+    n = len(references)
+    torque = np.array([DEMO[0] * torque_scale(ref, params.gear_ratio) for ref in references])
+    msi = MsiParams(torque, DEMO[1], hold_time=HOLD, release_delay=0.05,
+                    impulse_gain=params.impulse_gain)  # fmt: skip
+    sim, cycle = Simulator(params, n), MsiCycle(msi, n)
+    steps = round(duration / params.dt)
+    every = 5  # 1 kHz trace
+    trace = np.empty((steps // every, 4, n))
+    brakes = [[] for _ in range(n)]
+    for k in range(steps):
+        out = cycle.update(sim.t, sim.u[:, 3])
+        for i in np.flatnonzero(out.triggered):
+            brakes[i].append(sim.t)
+        sim.step(out.torque, out.brake)
+        if k % every == every - 1:
+            row = trace[k // every]
+            row[0], row[1], row[2], row[3] = sim.t, sim.q[:, 0], sim.q[:, 1], sim.q[:, 2]
+    return trace, [np.array(b) for b in brakes]
+
+
+def plot_fig11(out=OUT_FIG11):
+    """Fig 11 analogue per reading: x (from the cycle's start), y, phi over one control
+    cycle, the last CYCLES cycles overlaid. Returns {reading: (x per cycle [m], y range)}."""
+    references = ('flywheel', 'motor')
+    fig, axes = plt.subplots(3, 4, figsize=(10, 6), dpi=90, sharex=True, sharey='row')
+    figures = {}
+    column = 0
+    for mass in ('total', 'body'):
+        trace, brakes = trajectories(mass, references)
+        for i, ref in enumerate(references):
+            t, x, y, phi = trace[:, 0, i], trace[:, 1, i], trace[:, 2, i], trace[:, 3, i]
+            edges = brakes[i][-CYCLES - 1 :]
+            advance, heights = [], []
+            for a, b in itertools.pairwise(edges):
+                sel = (t >= a) & (t < b)
+                progress = 100.0 * (t[sel] - a) / (b - a)
+                axes[0, column].plot(progress, x[sel] - x[sel][0], 'r', lw=0.7)
+                axes[1, column].plot(progress, y[sel], 'r', lw=0.7)
+                axes[2, column].plot(progress, phi[sel], 'r', lw=0.7)
+                advance.append(x[sel][-1] - x[sel][0])
+                heights.append(np.ptp(y[sel]))
+            figures[(ref, mass)] = (float(np.mean(advance)), float(np.mean(heights)),
+                                    float(np.mean(np.diff(edges))))  # fmt: skip
+            axes[0, column].set_title(f'torque {ref}, mass {mass}', fontsize=9)
+            column += 1
+    for ax, label in zip(axes[:, 0], ('x − x₀ [m]', 'y [m]', 'φ [rad]'), strict=True):
+        ax.set_ylabel(label)
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel('control cycle [%]')
+    fig.suptitle(
+        f'Fig 11 analogue: T = {DEMO[0]} N·m, dζ_lim = {DEMO[1]} N·m·s, the last {CYCLES} '
+        'cycles of 20 s from rest (brake to brake)',
+        fontsize=10,
+    )
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    print(f'plot -> {out}', file=sys.stderr)
+    print('| reading (torque, mass) | cycle [s] | x per cycle [m] | y range per cycle [m] |')
+    print('|---|---|---|---|')
+    for (ref, mass), (advance, height, cycle) in figures.items():
+        print(f'| {ref}, {mass} | {cycle:.3f} | {advance:.3f} | {height:.4f} |')
+    return figures
+
+
 def main(out=OUT):
+    plot_fig11()
     results = {}
     for reading in READINGS:
         results[reading] = (demo_run(*reading), table_one_grid(*reading))

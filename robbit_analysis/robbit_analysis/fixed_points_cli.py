@@ -19,7 +19,12 @@ import time
 
 import numpy as np
 
-from robbit_analysis.sweep import add_mass_model_argument, parse_range
+from robbit_analysis.sweep import (
+    add_mass_model_argument,
+    add_shape_argument,
+    parse_range,
+    robot_or_error,
+)
 from robbit_analysis.theory.fixed_points import FixedPointGrid, fixed_point_grid
 from robbit_analysis.theory.return_map import TORQUE_REFERENCES, MapParams
 
@@ -161,11 +166,12 @@ def build_parser():
     parser.add_argument(
         '--torque-reference',
         choices=TORQUE_REFERENCES,
-        default='flywheel',
-        help="side of the gear the torques T* are given on: 'flywheel' (default) or 'motor' "
-        '(the flywheel gets gear_ratio x T)',
+        default='motor',
+        help="side of the gear the torques T* are given on: 'motor' (default, the flywheel "
+        "gets gear_ratio x T; docs/fidelity.md) or 'flywheel'",
     )
     add_mass_model_argument(parser)
+    add_shape_argument(parser)
     parser.add_argument(
         '--no-classify',
         action='store_true',
@@ -216,10 +222,8 @@ def main(argv=None):
     import os
 
     processes = args.processes or os.cpu_count() or 1
-    from robbit_sim.physics import RobotParams
-
     params = MapParams.from_robot(
-        RobotParams(mass_model=args.mass_model),
+        robot_or_error(parser, mass_model=args.mass_model, shape=args.shape),
         torque_gating=args.torque_gating,
         torque_reference=args.torque_reference,
     )

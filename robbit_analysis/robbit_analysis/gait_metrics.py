@@ -26,7 +26,6 @@ import math
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.qos import (
     QoSDurabilityPolicy,
     QoSHistoryPolicy,
@@ -145,12 +144,7 @@ class GaitMetricsNode(CountedPublishers, RobbitNode):
         )
 
     def _validate(self, params):
-        for param in params:
-            if param.name == 'source' and param.value not in SOURCES:
-                return SetParametersResult(
-                    successful=False, reason=f'source must be one of {SOURCES}'
-                )
-        return SetParametersResult(successful=True)
+        return robbit_params.check_choices(params, {'source': SOURCES})
 
     def poll(self) -> None:
         """Take every queued brake, sim/state and mocap/pose (oldest first) into the windows."""

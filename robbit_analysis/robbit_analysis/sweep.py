@@ -83,6 +83,39 @@ def parse_range(text, name):
     return values
 
 
+def shape_spec(text):
+    """argparse type of --shape: 'disc' or 'ellipse:A:B' (semi-axes in m, > 0)."""
+    from robbit_sim.physics.shape import check_shape_spec
+
+    try:
+        check_shape_spec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text.strip()
+
+
+def add_shape_argument(parser):
+    """--shape disc|ellipse:A:B of robbit-sweep and robbit-fixed-points."""
+    parser.add_argument(
+        '--shape',
+        type=shape_spec,
+        default='disc',
+        help="foot: 'disc' (default, R = 0.2 m) or 'ellipse:A:B' (semi-axes [m], A along "
+        'the body x axis, horizontal at rest, B along the body y axis; the CoM sits '
+        'eccentricity 0.1 m below the centre; ellipse:R:R is the disc)',
+    )
+
+
+def robot_or_error(parser, **fields):
+    """RobotParams(**fields), or parser.error with the reason (e.g. an unstable ellipse)."""
+    from robbit_sim.physics import RobotParams
+
+    try:
+        return RobotParams(**fields)
+    except ValueError as exc:
+        parser.error(str(exc))
+
+
 def torque_scale(torque_reference, gear_ratio):
     """Flywheel torque per unit of commanded torque: gear_ratio for 'motor', 1 for 'flywheel'."""
     if torque_reference not in TORQUE_REFERENCES:
@@ -102,15 +135,15 @@ def simulate_chunk(
     release_delay=0.05,
     return_events=False,
     backend='numba',
-    torque_reference='flywheel',
+    torque_reference='motor',
 ):
     """Run one batch of controls from rest; returns a list of row dicts (SWEEP_COLUMNS).
 
-    torque [N*m] on the side of torque_reference ('flywheel', or 'motor': the flywheel gets
-    gear_ratio * T, as robbit_control.motor converts it), impulse_limit [N*m*s]: equal-length
-    1-D arrays; duration, window [s]; robot: RobotParams field dict. With return_events,
-    also the brake (time, x, dzeta) lists per robot. backend 'numba' (default) runs the whole
-    chunk, physics and the MSI cycle, in one compiled call
+    torque [N*m] on the side of torque_reference ('motor', the default: the flywheel gets
+    gear_ratio * T, as robbit_control.motor converts it; or 'flywheel'), impulse_limit
+    [N*m*s]: equal-length 1-D arrays; duration, window [s]; robot: RobotParams field dict.
+    With return_events, also the brake (time, x, dzeta) lists per robot. backend 'numba'
+    (default) runs the whole chunk, physics and the MSI cycle, in one compiled call
     (robbit_sim.physics.compiled.msi_chunk); 'numpy' is the reference: the numpy Simulator
     stepped with robbit_control.msi.MsiCycle. Both give the same rows.
     """
@@ -310,7 +343,7 @@ def run_sweep(
     hold_time=0.1,
     release_delay=0.05,
     backend='numba',
-    torque_reference='flywheel',
+    torque_reference='motor',
 ):
     """Simulate every control (paired 1-D arrays) and write DIR/sweep.csv; returns
     (rows, computed chunk indices). extra: dict of per-control columns carried along
@@ -550,13 +583,14 @@ def build_parser():
         help='robots per Simulator batch and per result chunk (default 64)',
     )
     parser.add_argument('--brake-model', choices=('ideal', 'servo'), default='ideal')
+    add_shape_argument(parser)
     add_mass_model_argument(parser)
     parser.add_argument(
         '--torque-reference',
         choices=TORQUE_REFERENCES,
-        default='flywheel',
-        help="side of the gear --torque is given on: 'flywheel' (default) or 'motor' "
-        '(the flywheel gets gear_ratio x T)',
+        default='motor',
+        help="side of the gear --torque is given on: 'motor' (default, the flywheel gets "
+        "gear_ratio x T; docs/fidelity.md) or 'flywheel'",
     )
     parser.add_argument(
         '--backend',
@@ -606,6 +640,9 @@ def main(argv=None):
         tt, dd = np.meshgrid(t_values, d_values, indexing='ij')
         torque, limit = tt.ravel(), dd.ravel()
     robot = {'brake_model': args.brake_model, 'mass_model': args.mass_model}
+    if args.shape != 'disc':
+        robot['shape'] = args.shape  # (the disc's chunk keys stay as they were)
+    robot_or_error(parser, **robot)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     prefetch = None if args.no_plot else prefetch_pyplot()
@@ -633,7 +670,8 @@ def main(argv=None):
     )
     if prefetch is not None:
         prefetch.join()
-        plot_sweep(rows, out / 'sweep.png', robot=robot)
+        title = None if args.shape == 'disc' else f'Sweep from rest, foot {args.shape}'
+        plot_sweep(rows, out / 'sweep.png', robot=robot, title=title)
         print(f'plot -> {out / "sweep.png"}')
     return 0
 

@@ -39,7 +39,7 @@ def _stamp(msg, t_ns):
 def write_run_bag(
     path,
     *,
-    brake_times,
+    brake_times=None,
     impulses=0.05,
     duration=20.0,
     rate=500.0,
@@ -55,7 +55,10 @@ def write_run_bag(
     compression='zstd',
     close=True,
 ):
-    """Write the bag; returns the McapBagWriter (still open when close=False)."""
+    """Write the bag; returns the McapBagWriter (still open when close=False).
+
+    ``brake_times`` [s] default to :func:`periodic_brakes` over ``duration``.
+    """
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock
@@ -79,6 +82,8 @@ def write_run_bag(
     if clock:
         writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock', reliable)
 
+    if brake_times is None:
+        brake_times = periodic_brakes(duration=duration)
     brake_times = np.asarray(brake_times, dtype=float)
     impulses = np.broadcast_to(np.asarray(impulses, dtype=float), brake_times.shape)
     brake_ns = [round(t * NS) for t in brake_times]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from robbit_analysis import synthetic as bf
-from robbit_analysis.analyze import analyze_bag, main
+from robbit_analysis.analyze import CSV_FIELDS, analyze_bag, main
 from robbit_analysis.metrics import CubeParams
 from robbit_analysis.theory.cube import cube_impulse_per_distance
 
@@ -90,20 +90,11 @@ def test_cli_writes_report_csv_and_plots(tmp_path, capsys):
     assert main([*bags, '--out', str(out)]) == 0
     report = json.loads((out / 'report.json').read_text())
     assert [e['name'] for e in report['bags']] == ['run_0.3', 'run_0.45']
-    for key in (
-        'speed',
-        'impulse_per_distance',
-        'hop_frequency',
-        'period',
-        'gait',
-        'hops',
-        'window',
-        'cube_impulse_per_distance',
-    ):
-        assert key in report['bags'][0]
+    missing = set(CSV_FIELDS) - set(report['bags'][0])  # the JSON entry holds the CSV columns
+    assert all(k.startswith('salvage_') for k in missing)  # but those of a salvaged bag
     assert report['bags'][1]['speed'] == pytest.approx(0.45, rel=1e-9)
     rows = (out / 'report.csv').read_text().splitlines()
-    assert len(rows) == 3 and rows[0].startswith('name,bag,speed,impulse_per_distance')
+    assert len(rows) == 3 and rows[0] == ','.join(CSV_FIELDS)
     for name in (
         'run_0.3_timeseries.png',
         'run_0.3_cycles.png',
@@ -120,9 +111,7 @@ def test_cli_errors_and_salvage(tmp_path, capsys):
     assert 'no such bag' in capsys.readouterr().err
 
     bag = tmp_path / 'cut.mcap'
-    writer = bf.write_run_bag(
-        bag, brake_times=bf.periodic_brakes(duration=12.0), duration=12.0, close=False
-    )
+    writer = bf.write_run_bag(bag, duration=12.0, close=False)
     writer.flush()  # what a killed recorder leaves: flushed chunks, no summary or footer
     size = bag.stat().st_size
     with open(bag, 'r+b') as f:

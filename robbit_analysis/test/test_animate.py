@@ -9,9 +9,7 @@ from robbit_analysis import synthetic as bf
 @pytest.fixture(scope='module')
 def bag(tmp_path_factory):
     path = tmp_path_factory.mktemp('animate') / 'run.mcap'
-    bf.write_run_bag(
-        path, brake_times=bf.periodic_brakes(duration=4.0), duration=4.0, rate=200.0, mocap=True
-    )
+    bf.write_run_bag(path, duration=4.0, rate=200.0, mocap=True)
     return path
 
 

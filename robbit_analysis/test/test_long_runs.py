@@ -10,9 +10,7 @@ from robbit_analysis import synthetic as bf
 @pytest.fixture(scope='module')
 def long_bag(tmp_path_factory):
     path = tmp_path_factory.mktemp('long') / 'long.mcap'
-    bf.write_run_bag(
-        path, brake_times=bf.periodic_brakes(duration=90.0), duration=90.0, rate=100.0, mocap=True
-    )
+    bf.write_run_bag(path, duration=90.0, rate=100.0, mocap=True)
     return path
 
 

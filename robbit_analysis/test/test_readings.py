@@ -26,10 +26,10 @@ STATES = np.array([[-0.5, 0.3], [-1.1, 0.8], [-0.6, 0.9]])  # take-off angle, en
 
 @pytest.mark.parametrize('backend', ['numba', 'numpy'])
 def test_motor_sweep_equals_a_flywheel_sweep_with_the_geared_torque(backend):
-    motor = sweep.simulate_chunk(
-        TORQUE, LIMIT, 2.0, 1.0, backend=backend, torque_reference='motor'
+    motor = sweep.simulate_chunk(TORQUE, LIMIT, 2.0, 1.0, backend=backend)  # the default
+    flywheel = sweep.simulate_chunk(
+        GEAR * TORQUE, LIMIT, 2.0, 1.0, backend=backend, torque_reference='flywheel'
     )
-    flywheel = sweep.simulate_chunk(GEAR * TORQUE, LIMIT, 2.0, 1.0, backend=backend)
     for m, f, t in zip(motor, flywheel, TORQUE, strict=True):
         assert m['torque'] == t  # reported on the commanded side
         assert {k: v for k, v in m.items() if k != 'torque'} == {
@@ -41,8 +41,8 @@ def test_motor_sweep_equals_a_flywheel_sweep_with_the_geared_torque(backend):
 
 
 def test_body_mass_model_changes_the_sweep():
-    total = sweep.simulate_chunk(GEAR * TORQUE, LIMIT, 2.0, 1.0)
-    body = sweep.simulate_chunk(GEAR * TORQUE, LIMIT, 2.0, 1.0, robot={'mass_model': 'body'})
+    total = sweep.simulate_chunk(TORQUE, LIMIT, 2.0, 1.0)
+    body = sweep.simulate_chunk(TORQUE, LIMIT, 2.0, 1.0, robot={'mass_model': 'body'})
     assert [r['speed'] for r in total] != [r['speed'] for r in body]
 
 
@@ -52,15 +52,16 @@ def test_map_params_follow_the_robot():
     assert p.mass == robot.body_mass
     assert MapParams.from_robot(physics.RobotParams()).mass == pytest.approx(0.974 + 0.431)
     assert (p.gear_ratio, p.torque_scale) == (GEAR, GEAR)
-    assert MapParams().torque_scale == 1.0
+    assert MapParams().torque_scale == GEAR  # motor, the default (docs/fidelity.md)
+    assert MapParams(torque_reference='flywheel').torque_scale == 1.0
     with pytest.raises(ValueError, match='torque_reference'):
         MapParams(torque_reference='output')
 
 
 @pytest.mark.parametrize('backend', ['numba', 'numpy'])
 def test_motor_return_map_equals_the_flywheel_map_with_the_geared_torque(backend):
-    flywheel = MapParams.default()
-    motor = flywheel.replace(torque_reference='motor')
+    flywheel = MapParams.default(torque_reference='flywheel')
+    motor = MapParams.default()
     phi0 = STATES[:, 0]
     w0 = takeoff_state(phi0, STATES[:, 1], flywheel)
     got = return_map(phi0, w0, TORQUE, LIMIT, motor, backend=backend)
@@ -72,9 +73,11 @@ def test_motor_return_map_equals_the_flywheel_map_with_the_geared_torque(backend
 
 @pytest.mark.parametrize('backend', ['numba', 'numpy'])
 def test_motor_fixed_points_are_the_flywheel_ones_divided_by_the_gear(backend):
-    flywheel = MapParams.default()
-    motor = flywheel.replace(torque_reference='motor')
-    body = MapParams.from_robot(physics.RobotParams(mass_model='body'))
+    flywheel = MapParams.default(torque_reference='flywheel')
+    motor = MapParams.default()
+    body = MapParams.from_robot(
+        physics.RobotParams(mass_model='body'), torque_reference='flywheel'
+    )
     phi0 = STATES[:, 0]
     w0 = takeoff_state(phi0, STATES[:, 1], flywheel)
     ref = solve_fixed_points(phi0, w0, flywheel, backend=backend)
@@ -114,7 +117,7 @@ def test_clis_take_the_readings(tmp_path, capsys):
             '--window',
             '1',
             '--torque-reference',
-            'motor',
+            'motor',  # the default, given to show it
             '--mass-model',
             'body',
             '--no-plot',
@@ -125,7 +128,12 @@ def test_clis_take_the_readings(tmp_path, capsys):
     )
     text = (out / 'sweep.csv').read_text()
     ref = sweep.simulate_chunk(
-        np.array([GEAR * 0.1]), np.array([0.059]), 2.0, 1.0, robot={'mass_model': 'body'}
+        np.array([GEAR * 0.1]),
+        np.array([0.059]),
+        2.0,
+        1.0,
+        robot={'mass_model': 'body'},
+        torque_reference='flywheel',
     )[0]
     assert repr(ref['speed']) in text
     capsys.readouterr()

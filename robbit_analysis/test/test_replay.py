@@ -49,7 +49,6 @@ def test_replay_publishes_contents_clock_and_timing(ros_processes, test_node, tm
     duration, rate = 3.0, 2.0
     bf.write_run_bag(
         bag,
-        brake_times=bf.periodic_brakes(duration=duration),
         duration=duration,
         rate=200.0,
         sim=False,

@@ -58,30 +58,42 @@ def test_classify_gait():
 
 
 def test_brake_trigger_runs_the_same_cycle():
-    """brake_trigger's state machine is robbit_control.msi.MsiCycle (checked in its source)."""
+    """brake_trigger's state machine is robbit_control.msi.MsiCycle (checked in the sources):
+    the node takes its cycle from lock_prediction.make_cycle, which builds MsiCycle (plain) or
+    CompensatedCycle around an inner MsiCycle."""
     import robbit_control
 
-    path = Path(robbit_control.__file__).parent / 'brake_trigger.py'
-    if not path.exists():
+    package = Path(robbit_control.__file__).parent
+    if not (package / 'brake_trigger.py').exists():
         pytest.skip('brake_trigger not present')
-    tree = ast.parse(path.read_text())
-    imported = {
-        alias.name
-        for node in ast.walk(tree)
-        if isinstance(node, ast.ImportFrom) and node.module == 'robbit_control.msi'
-        for alias in node.names
-    }
-    assert 'MsiCycle' in imported
-    assert any(
-        isinstance(n, ast.Call) and getattr(n.func, 'id', '') == 'MsiCycle' for n in ast.walk(tree)
-    )
+
+    def imported(name, module):
+        tree = ast.parse((package / name).read_text())
+        names = {
+            alias.name
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.module == module
+            for alias in node.names
+        }
+        calls = {getattr(n.func, 'id', '') for n in ast.walk(tree) if isinstance(n, ast.Call)}
+        return names, calls
+
+    names, calls = imported('brake_trigger.py', 'robbit_control.lock_prediction')
+    assert 'make_cycle' in names and 'make_cycle' in calls
+    names, calls = imported('lock_prediction.py', 'robbit_control.msi')
+    assert 'MsiCycle' in names and 'MsiCycle' in calls
 
 
 def test_sweep_brake_times_equal_a_single_robot_cycle():
     """The batch sweep and a one-robot loop (what brake_trigger does per encoder sample, here
     with ideal sensing at every physics step) give identical brake times."""
     rows, events = sweep.simulate_chunk(
-        TORQUE[:2], LIMIT[:2], duration=2.0, window=1.0, return_events=True
+        TORQUE[:2],
+        LIMIT[:2],
+        duration=2.0,
+        window=1.0,
+        return_events=True,
+        torque_reference='flywheel',  # the torques below are the flywheel's
     )
     robot = physics.RobotParams()
     for j in range(2):
@@ -201,6 +213,8 @@ def test_interrupted_sweep_resumes(tmp_path):
         '--no-progress',
         '--backend',
         'numpy',  # slow enough to be interrupted; the resume below computes with numba
+        '--torque-reference',
+        'flywheel',  # the sweep this test was timed with
         '--out',
         str(out),
     ]
@@ -224,33 +238,28 @@ def test_interrupted_sweep_resumes(tmp_path):
     done_before = sorted(p.name for p in (out / 'chunks').glob('chunk-*.csv'))
     assert 1 <= len(done_before) < 4, 'the run was not interrupted mid-way'
     stamps = {name: (out / 'chunks' / name).stat().st_mtime_ns for name in done_before}
-    rows, computed = sweep.run_sweep(
-        np.linspace(0.16, 0.3, 4),
-        np.full(4, 0.055),
-        duration=1.5,
-        out_dir=out,
-        window=0.5,
-        chunk_size=1,
-        workers=1,
-        progress=False,
-        robot={'brake_model': 'ideal', 'mass_model': 'total'},
-    )
+
+    def run(out_dir):
+        return sweep.run_sweep(
+            np.linspace(0.16, 0.3, 4),
+            np.full(4, 0.055),
+            duration=1.5,
+            out_dir=out_dir,
+            window=0.5,
+            chunk_size=1,
+            workers=1,
+            progress=False,
+            robot={'brake_model': 'ideal', 'mass_model': 'total'},
+            torque_reference='flywheel',
+        )
+
+    rows, computed = run(out)
     finished = {int(name[6:11]) for name in done_before}
     assert set(computed) == set(range(4)) - finished
     for name, stamp in stamps.items():
         assert (out / 'chunks' / name).stat().st_mtime_ns == stamp
     assert len(rows) == 4
     # A fresh run of the same sweep gives the same table as the resumed one.
-    fresh, _ = sweep.run_sweep(
-        np.linspace(0.16, 0.3, 4),
-        np.full(4, 0.055),
-        duration=1.5,
-        out_dir=tmp_path / 'fresh',
-        window=0.5,
-        chunk_size=1,
-        workers=1,
-        progress=False,
-        robot={'brake_model': 'ideal', 'mass_model': 'total'},
-    )
+    fresh, _ = run(tmp_path / 'fresh')
     assert fresh == rows
     assert _read(out / 'sweep.csv') == rows

@@ -9,16 +9,17 @@ import math
 
 import numpy as np
 import pytest
+from theory_cases import STATES, P
 
 from robbit_analysis.theory import cube
 from robbit_analysis.theory.fixed_points import (
+    FixedPointGrid,
     fixed_point_grid,
     solve_fixed_point_scipy,
     solve_fixed_points,
     takeoff_state,
 )
 from robbit_analysis.theory.return_map import (
-    MapParams,
     contact_inertia,
     posture_energy,
     return_map,
@@ -26,11 +27,6 @@ from robbit_analysis.theory.return_map import (
     takeoff_energy,
 )
 from robbit_analysis.theory.stability import fixed_point_stability
-
-P = MapParams.default()
-# Take-off states (angle [rad], energy [J]) with stable fixed points inside Table I's control
-# ranges (found by the grid; the tests check the properties, not these numbers).
-STATES = np.array([[-0.5, 0.3], [-1.1, 0.8], [-0.6, 0.9]])
 
 
 @pytest.fixture(scope='module')
@@ -144,14 +140,7 @@ def test_small_grid_statuses():
     assert grid.status[1, 1] == 'stable'
     ok = np.isfinite(grid.torque)
     assert np.nanmax(grid.residual[ok]) < 1e-9
-    assert set(grid.rows()[0]) >= {
-        'takeoff_angle',
-        'takeoff_energy',
-        'torque',
-        'impulse_limit',
-        'eig_max_abs',
-        'status',
-    }
+    assert set(grid.rows()[0]) == set(FixedPointGrid.COLUMNS)
 
 
 def test_cube_against_hand_computation():
@@ -236,14 +225,7 @@ def test_fixed_points_cli(tmp_path, capsys):
     assert grid.status.shape == (2, 2)
     assert grid.status[1, 1] == 'stable'
     header = (tmp_path / 'fixed_points.csv').read_text().splitlines()[0].split(',')
-    assert header[:6] == [
-        'takeoff_angle',
-        'takeoff_energy',
-        'torque',
-        'impulse_limit',
-        'eig_max_abs',
-        'status',
-    ]
+    assert header == list(FixedPointGrid.COLUMNS)
     for name in ('fp_torque.png', 'fp_impulse.png', 'fp_stability.png'):
         assert (tmp_path / name).stat().st_size > 1000
     with pytest.raises(SystemExit) as exc:

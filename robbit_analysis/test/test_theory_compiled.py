@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
+from theory_cases import STATES, P
 
 from robbit_analysis.theory.fixed_points import (
     energy_torque,
@@ -18,12 +19,8 @@ from robbit_analysis.theory.fixed_points import (
     solve_fixed_points,
     takeoff_state,
 )
-from robbit_analysis.theory.return_map import MapParams, angle_section_map, return_map
+from robbit_analysis.theory.return_map import angle_section_map, return_map
 from robbit_analysis.theory.stability import classify_unstable, fixed_point_stability
-
-P = MapParams.default()
-# the take-off states of test_theory.py
-STATES = np.array([[-0.5, 0.3], [-1.1, 0.8], [-0.6, 0.9]])
 
 
 def assert_same_result(ref, got, rtol=1e-10, atol=1e-12):

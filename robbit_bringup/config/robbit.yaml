@@ -1,7 +1,8 @@
 # Every parameter of every Robbit node, in one file (ros2 --params-file format).
 # `ros2 run robbit_bringup stack` and `ros2 launch robbit_bringup robbit_sim.launch.py` pass it
 # to every node; each node's own defaults (and ranges) are declared in its code and listed in
-# its package's config/*.yaml. Nodes run in the /robbit namespace.
+# its package's config/*.yaml. Nodes run in the /robbit namespace. Torques are motor-side
+# (torque_reference: motor, the reading docs/fidelity.md chose from the paper's evidence).
 
 /robbit/recorder:
   ros__parameters:
@@ -124,7 +125,7 @@
     torque_constant: 0.0534       # [N*m/A], motor side
     counts_per_revolution: 2000   # [counts/motor rev] = sim epos2.counts_per_revolution
     motor_direction: 1            # +1 | -1
-    torque_reference: flywheel    # flywheel | motor (side of torque_limit)
+    torque_reference: motor       # motor | flywheel (side of torque_limit; docs/fidelity.md)
     torque_limit: 0.5             # [N*m]
     current_limit: 5.0            # [A]
     watchdog_timeout: 0.05        # [s]
@@ -141,9 +142,18 @@
     release_delay: 0.08           # [s], <= hold_time, > servo close time
     inertia_body: 0.003           # I_S [kg*m^2] = sim physics.body_inertia
     inertia_flywheel: 0.0015      # I_R [kg*m^2] = sim physics.flywheel_inertia
-    torque_reference: flywheel    # flywheel | motor
+    torque_reference: motor       # motor (T at the motor, x2.4 at the flywheel) | flywheel
     gear_ratio: 2.4
     max_relative_speed: 187.0     # [rad/s]
+    trigger: compensated          # compensated (brake ahead, impulse at the lock = limit) | plain
+    # trigger compensated only (docs/control.md, "Compensated trigger"):
+    servo_travel_time: 0.057      # [s] plate travel = sim servo 100 us * 0.18 deg/us / 315.8 deg/s
+    servo_frame_period: 0.02      # [s] = sim servo.frame_period; phase learnt from each lock
+    servo_latency: 0.002          # [s] brake command sample -> servo (realtime ~1-2 ms; lockstep
+                                  # lockstep_command_delay periods, 4 ms: a few ms off is harmless)
+    encoder_delay: 0.0025         # [s] half the sim epos2.velocity_window
+    torque_delay: 0.0025          # [s] setpoint sample -> torque (transport + 0.5 ms current loop)
+    ramp_window: 0.015            # [s] least-squares ramp of omega_rel
     servo_engage_us: 1600         # [us] = sim servo.engage_pulse_us
     servo_release_us: 1500        # [us] = sim servo.release_pulse_us
     servo_link: topic             # topic: hw/servo/command | serial (Arduino line protocol)

@@ -345,9 +345,9 @@ def check_choices(params, choices: dict[str, tuple[str, ...]]) -> SetParametersR
     for param in params:
         allowed = choices.get(param.name)
         if allowed and param.value not in allowed:
+            names = ', '.join(map(repr, allowed))
             return SetParametersResult(
-                successful=False,
-                reason=f"{param.name} '{param.value}' is not one of {', '.join(allowed)}",
+                successful=False, reason=f'{param.name} {param.value!r} is not one of {names}'
             )
     return SetParametersResult(successful=True)
 

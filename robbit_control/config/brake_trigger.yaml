@@ -10,9 +10,16 @@
     release_delay: 0.08           # brake command -> release [s], <= hold_time, > servo close time (57 ms + 20 ms frame)
     inertia_body: 0.003           # I_S [kg*m^2]
     inertia_flywheel: 0.0015      # I_R [kg*m^2]
-    torque_reference: flywheel    # flywheel | motor
+    torque_reference: motor       # motor (x gear_ratio at the flywheel) | flywheel
     gear_ratio: 2.4               # used with torque_reference motor (read-only)
     max_relative_speed: 187.0     # [rad/s]; impulse limits needing more are rejected
+    trigger: compensated          # compensated | plain (the paper's trigger) (read-only)
+    servo_travel_time: 0.057      # compensated: plate travel release -> engage [s]
+    servo_frame_period: 0.02      # compensated: servo frame [s] (0: new width at once)
+    servo_latency: 0.002          # compensated: brake command sample -> servo [s]
+    encoder_delay: 0.0025         # compensated: encoder speed lag [s]
+    torque_delay: 0.0025          # compensated: setpoint sample -> torque at the flywheel [s]
+    ramp_window: 0.015            # compensated: ramp fit time constant [s]
     servo_engage_us: 1600         # servo pulse, brake engaged [us]
     servo_release_us: 1500        # servo pulse, brake released [us]
     servo_link: topic             # topic: hw/servo/command (sim node) (read-only)

@@ -1,5 +1,5 @@
 # motor_driver defaults (every value as declared in robbit_control/motor_driver.py).
-# Torques are flywheel side unless torque_reference is motor; times are sim time.
+# Torques are motor side (torque_reference: motor, docs/fidelity.md); times are sim time.
 /robbit/motor_driver:
   ros__parameters:
     use_sim_time: true
@@ -9,7 +9,7 @@
     torque_constant: 0.0534       # k_T [N*m/A], EC 60 flat 100 W, motor side (read-only)
     counts_per_revolution: 2000   # encoder counts per motor revolution (read-only)
     motor_direction: 1            # +1 / -1 (read-only)
-    torque_reference: flywheel    # side of the gear torque_limit is given on
+    torque_reference: motor       # side of the gear torque_limit is given on (motor | flywheel)
     torque_limit: 0.5             # |T| bound [N*m]
     current_limit: 5.0            # |i| bound [A], motor side (EPOS2 24/5)
     watchdog_timeout: 0.05        # no setpoint for this long -> zero current [s]

@@ -1,11 +1,15 @@
 """brake_trigger: the momentum-stored-impulse cycle on the encoder stream (paper II-C, V).
 
-At every ``encoder`` sample the ROS-free :class:`~robbit_control.msi.MsiCycle` decides the
-torque setpoint (``motor/torque_setpoint``) and the brake level; a brake change goes out first
+At every ``encoder`` sample the ROS-free cycle decides the torque setpoint
+(``motor/torque_setpoint``) and the brake level; a brake change goes out first
 through the servo link (``hw/servo/command`` pulse width) and on ``brake/command``, and each
 trigger is published as a BrakeEvent on ``brake/events`` (transient local). Every output
 carries the stamp of the encoder sample that caused it, so a trace can follow a sample through
-the graph.
+the graph. ``trigger: compensated`` (default,
+:class:`~robbit_control.lock_prediction.CompensatedCycle`) sends the brake command ahead of
+the torque cut so that the impulse at the servo's lock is dzeta_lim; ``trigger: plain`` is
+the paper's trigger (:class:`~robbit_control.msi.MsiCycle`: brake and torque cut on the first
+sample at the limit).
 
 The setpoint goes out when it changes and otherwise every ``setpoint_heartbeat`` s of sim time
 (:mod:`robbit_common.heartbeat`), so motor_driver's watchdog sees a live stream at a fraction of
@@ -43,8 +47,9 @@ from robbit_control.links import (
     make_servo_link,
     unused_parameters,
 )
+from robbit_control.lock_prediction import TRIGGERS, CompensationParams, make_cycle
 from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
-from robbit_control.msi import MsiCycle, MsiParams, impulse_gain
+from robbit_control.msi import MsiParams, impulse_gain
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
 STALE_BRAKE_STATES = ('release', 'engage')
@@ -65,6 +70,15 @@ CYCLE_PARAMETERS = frozenset(
         'gear_ratio',
     )
 )
+# The compensated trigger's servo and sensing timing (CompensationParams fields).
+COMPENSATION_PARAMETERS = (
+    'servo_travel_time',
+    'servo_frame_period',
+    'servo_latency',
+    'encoder_delay',
+    'torque_delay',
+    'ramp_window',
+)
 
 
 def _stamp_seconds(stamp) -> float:
@@ -80,7 +94,10 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self._declare_parameters()
         self.logic = BrakeLogic(
-            MsiCycle(self._msi_params(), n=1), bool(self.get_parameter('enabled').value)
+            make_cycle(
+                self.get_parameter('trigger').value, self._msi_params(), self._compensation()
+            ),
+            bool(self.get_parameter('enabled').value),
         )
         self._setpoint = MotorCommand()
         self._brake_msg = BrakeCommand()
@@ -106,8 +123,9 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self.add_post_set_parameters_callback(self._apply_parameters)
         p = self.logic.cycle.params
         self.get_logger().info(
-            f'T {float(p.torque):g} N*m (flywheel), impulse limit {float(p.impulse_limit):g} '
-            f'N*m*s (at {float(p.trigger_speed):.2f} rad/s), hold {p.hold_time:g} s, release '
+            f'{value("trigger").value} trigger, T {float(p.torque):g} N*m (flywheel), impulse '
+            f'limit {float(p.impulse_limit):g} N*m*s (at {float(p.trigger_speed):.2f} rad/s), '
+            f'hold {p.hold_time:g} s, release '
             f'after {p.release_delay:g} s, servo {value("servo_link").value} '
             f'{value("servo_engage_us").value}/{value("servo_release_us").value} us, '
             f'{"enabled" if self.logic.enabled else "disabled"}'
@@ -160,7 +178,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'torque_reference',
-            'flywheel',
+            'motor',
             'side of the gear torque is given on',
             choices=TORQUE_REFERENCES,
         )
@@ -172,6 +190,68 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             low=0.1,
             high=100.0,
             read_only=True,
+        )
+        declare(
+            self,
+            'trigger',
+            'compensated',
+            'compensated: the brake command goes out ahead so that the impulse at the lock is '
+            "impulse_limit (servo model + ramp of omega_rel); plain: the paper's trigger, brake "
+            'and torque cut on the first sample at the limit',
+            read_only=True,
+            choices=TRIGGERS,
+        )
+        declare(
+            self,
+            'servo_travel_time',
+            0.057,
+            'compensated: brake plate travel release -> engage [s] (sim servo: 57 ms)',
+            low=0.0,
+            high=1.0,
+        )
+        declare(
+            self,
+            'servo_frame_period',
+            0.02,
+            'compensated: the servo takes a new pulse width at frame boundaries this far apart '
+            '[s] (20 ms; 0: at once); the frame phase is learnt from each lock',
+            low=0.0,
+            high=0.1,
+        )
+        declare(
+            self,
+            'servo_latency',
+            0.002,
+            'compensated: brake command sample -> pulse width at the servo [s] (realtime graph '
+            '~1-2 ms; a few ms off changes the lock impulse by < 0.5 %)',
+            low=0.0,
+            high=0.5,
+        )
+        declare(
+            self,
+            'encoder_delay',
+            0.0025,
+            'compensated: the encoder speed lags the true one by this [s] (half the EPOS2 5 ms '
+            'velocity window)',
+            low=0.0,
+            high=0.5,
+        )
+        declare(
+            self,
+            'torque_delay',
+            0.0025,
+            'compensated: setpoint sample -> torque at the flywheel [s] (transport + the EPOS2 '
+            '0.5 ms current loop)',
+            low=0.0,
+            high=0.5,
+        )
+        declare(
+            self,
+            'ramp_window',
+            0.015,
+            'compensated: time constant of the least-squares ramp of omega_rel [s]',
+            low=0.001,
+            high=1.0,
         )
         declare(
             self,
@@ -238,6 +318,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             params,
             {
                 'torque_reference': TORQUE_REFERENCES,
+                'trigger': TRIGGERS,
                 'servo_link': tuple(SERVO_LINKS),
                 'stale_brake': STALE_BRAKE_STATES,
             },
@@ -282,6 +363,13 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             impulse_gain=impulse_gain(values['inertia_body'], values['inertia_flywheel']),
         )
 
+    def _compensation(self) -> CompensationParams:
+        value = self.get_parameter
+        return CompensationParams(
+            **{name: value(name).value for name in COMPENSATION_PARAMETERS},
+            inertia_flywheel=value('inertia_flywheel').value,
+        )
+
     def _apply_parameters(self, params) -> None:
         names = {param.name for param in params}
         for param in params:
@@ -289,6 +377,11 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
                 self._set_enabled(bool(param.value), 'parameter enabled')
         if names & CYCLE_PARAMETERS:
             self.logic.cycle.params = self._msi_params()
+        if hasattr(self.logic.cycle, 'compensation') and names & {
+            *COMPENSATION_PARAMETERS,
+            'inertia_flywheel',
+        }:
+            self.logic.cycle.compensation = self._compensation()
         if 'setpoint_heartbeat' in names:
             self._setpoint_due.heartbeat = self.get_parameter('setpoint_heartbeat').value
         if names & {'servo_engage_us', 'servo_release_us'}:

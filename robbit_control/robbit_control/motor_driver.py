@@ -127,7 +127,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         declare(
             self,
             'torque_reference',
-            'flywheel',
+            'motor',
             'side of the gear torque_limit is given on',
             choices=TORQUE_REFERENCES,
         )

@@ -9,6 +9,8 @@ other: the dependencies point one way.
 
 from __future__ import annotations
 
+from collections import deque
+import time
 from typing import NamedTuple, Protocol
 
 
@@ -51,3 +53,25 @@ class ServoLink(Protocol):
 
     def close(self) -> None:
         """Release the link (leaves the servo where it is)."""
+
+
+class RateMeter:
+    """Rate of events over the last ``window`` arrivals [Hz], 0 until two have come: every
+    transport's ``cycle_rate``."""
+
+    def __init__(self, window: int = 200) -> None:
+        self._times: deque[float] = deque(maxlen=max(2, window))
+
+    def tick(self, now: float | None = None) -> None:
+        """One event at ``now`` [s] (default: ``time.monotonic()``)."""
+        self._times.append(time.monotonic() if now is None else now)
+
+    def clear(self) -> None:
+        self._times.clear()
+
+    @property
+    def rate(self) -> float:
+        times = self._times
+        if len(times) < 2 or times[-1] <= times[0]:
+            return 0.0
+        return (len(times) - 1) / (times[-1] - times[0])

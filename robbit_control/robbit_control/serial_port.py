@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import termios
 
@@ -21,3 +22,27 @@ def prefer_io_threads() -> None:
     """
     if sys.getswitchinterval() > GIL_SWITCH_INTERVAL:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL)
+
+
+class SerialPortOwner:
+    """The port-holding half of a serial client: ``self._serial`` (None while closed),
+    ``close()`` that never raises, ``is_open`` and ``with client:`` (open, then close)."""
+
+    _serial = None  # the subclass's open() sets it
+
+    def close(self) -> None:
+        ser, self._serial = self._serial, None
+        if ser is not None:
+            with contextlib.suppress(*PORT_ERRORS):
+                ser.close()
+
+    @property
+    def is_open(self) -> bool:
+        return self._serial is not None
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

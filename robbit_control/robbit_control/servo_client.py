@@ -11,13 +11,12 @@ read correctly: raised, not retried.
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 import time
 
 import serial
 
-from robbit_control.serial_port import PORT_ERRORS
+from robbit_control.serial_port import PORT_ERRORS, SerialPortOwner
 from robbit_protocols.servo_line import SEQ_MODULO, Err, Ok, Ready, format_command, parse_reply
 
 
@@ -61,7 +60,7 @@ class ServoLinkStats:
     resets: int = 0
 
 
-class ServoClient:
+class ServoClient(SerialPortOwner):
     """The Arduino brake servo over a serial port (device path or pyserial URL).
 
     ``reply_timeout`` per command try [s]; ``retries`` extra tries; ``ready_timeout`` for the
@@ -130,23 +129,6 @@ class ServoClient:
                 f'and no answer to a ping ({exc})'
             ) from exc
         return None
-
-    def close(self) -> None:
-        ser, self._serial = self._serial, None
-        if ser is not None:
-            with contextlib.suppress(*PORT_ERRORS):
-                ser.close()
-
-    @property
-    def is_open(self) -> bool:
-        return self._serial is not None
-
-    def __enter__(self) -> ServoClient:
-        self.open()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     # ------------------------------------------------------------------ commands
     def set_brake(self, engage: bool) -> ServoReply:

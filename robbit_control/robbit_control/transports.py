@@ -12,38 +12,19 @@ thread (serial); the node must not assume either.
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable
-import time
 
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from robbit_common.polled import SAMPLE_READER_QOS
-from robbit_control.seams import MotorFeedback, MotorTransport
+from robbit_control.seams import MotorFeedback, MotorTransport, RateMeter
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback
 
 # Reliable; the writer keeps 100 samples until every reader acked them, so a reader that takes
 # in batches (the recorder) gets every command even at 1 kHz (lockstep).
 COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-
-
-class RateMeter:
-    """Rate of events over the last ``window`` arrivals, wall clock [Hz]."""
-
-    def __init__(self, window: int = 200) -> None:
-        self._times: deque[float] = deque(maxlen=window)
-
-    def tick(self) -> None:
-        self._times.append(time.monotonic())
-
-    @property
-    def rate(self) -> float:
-        times = self._times
-        if len(times) < 2 or times[-1] <= times[0]:
-            return 0.0
-        return (len(times) - 1) / (times[-1] - times[0])
 
 
 class TopicMotorTransport:

@@ -111,13 +111,19 @@ class Rig:
 
 
 def start(ros_processes, **params):
-    # a setpoint for every sample (the lockstep contract): the rig steps sample by sample
-    params = {'use_sim_time': True, 'setpoint_heartbeat': 0.0, **params}
+    # a setpoint for every sample (the lockstep contract): the rig steps sample by sample; the
+    # torques of these tests are flywheel-side
+    params = {
+        'use_sim_time': True,
+        'setpoint_heartbeat': 0.0,
+        'torque_reference': 'flywheel',
+        **params,
+    }
     return ros_processes('robbit_control', 'brake_trigger', NS_ARGS, params=params)
 
 
 def test_cycle_brakes_within_one_sample_and_holds_torque_off(ros_processes, test_node):
-    proc = start(ros_processes)
+    proc = start(ros_processes, trigger='plain')
     rig = Rig(test_node)
     rig.connect()
     slope = 0.7  # rad/s per sample: dζ_lim is crossed between samples, not on one
@@ -153,6 +159,32 @@ def test_cycle_brakes_within_one_sample_and_holds_torque_off(ros_processes, test
     assert not engage and t_release - t_lock == pytest.approx(RELEASE, abs=DT)
     assert rig.servo[1] == (t_release, RELEASE_US)
     assert len(rig.events) == 1
+    assert proc.alive(), proc.output()
+
+
+def test_compensated_trigger_brakes_ahead_of_the_torque_cut(ros_processes, test_node):
+    proc = start(ros_processes)  # trigger: compensated, the default
+    rig = Rig(test_node)
+    rig.connect()
+    omega, k = 0.0, 0
+    while not rig.events and k < 1000:  # a plant that follows the setpoints (no delays)
+        torque = rig.step(T0 + k * DT, omega)
+        assert 0.0 <= torque <= TORQUE + 1e-12
+        omega += torque / I_R * DT
+        k += 1
+    test_node.spin_until(lambda: rig.events and rig.servo and rig.brakes, what='brake outputs')
+    t_brake, pulse = rig.servo[0]
+    assert pulse == ENGAGE_US and rig.brakes[0] == (t_brake, True)
+    assert rig.setpoints[t_brake] == pytest.approx(TORQUE)  # the torque stays on
+    event = rig.events[0]
+    t_cut = round(seconds(event.header.stamp), 6)
+    # the brake went out a frame wait and the plate travel ahead of the lock the torque cut
+    # aims at: at least the travel ahead of the cut
+    assert t_cut - t_brake > 0.057
+    assert rig.setpoints[t_cut] == 0.0
+    assert event.impulse == pytest.approx(LIMIT, rel=0.02)  # predicted at the lock
+    assert GAIN * omega == pytest.approx(LIMIT, rel=0.03)
+    assert len(rig.events) == 1 and len(rig.brakes) == 1
     assert proc.alive(), proc.output()
 
 

@@ -95,32 +95,33 @@ class Rig:
         return self.states[-1]
 
 
-@pytest.fixture
-def rig(ros_processes, test_node):
+def start_rig(ros_processes, test_node, command_heartbeat):
+    """motor_driver on sim time with ``command_heartbeat`` [s], connected, one step taken."""
     rig = Rig(test_node)
-    # a hw command for every setpoint (the lockstep contract): the rig counts them one by one
     rig.proc = ros_processes(
         'robbit_control',
         'motor_driver',
         NS_ARGS,
-        params={'use_sim_time': True, 'command_heartbeat': 0.0},
+        params={
+            'use_sim_time': True,
+            'command_heartbeat': command_heartbeat,
+            'torque_reference': 'flywheel',
+        },
     )
     rig.connect()
     rig.step()
     return rig
 
 
+@pytest.fixture
+def rig(ros_processes, test_node):
+    # a hw command for every setpoint (the lockstep contract): the rig counts them one by one
+    return start_rig(ros_processes, test_node, command_heartbeat=0.0)
+
+
 def test_current_goes_out_on_change_and_with_the_heartbeat(ros_processes, test_node):
     """command_heartbeat 0.02: a steady current every 20 ms of setpoint time, a change at once."""
-    rig = Rig(test_node)
-    rig.proc = ros_processes(
-        'robbit_control',
-        'motor_driver',
-        NS_ARGS,
-        params={'use_sim_time': True, 'command_heartbeat': 0.02},
-    )
-    rig.connect()
-    rig.step()
+    rig = start_rig(ros_processes, test_node, command_heartbeat=0.02)
     start = rig.t
     assert rig.send(0.16) == 1248  # the first (waited for: the reliable path is up)
     for k in range(5, 41, 5):  # one setpoint per 5 ms (8: within the reader's depth)

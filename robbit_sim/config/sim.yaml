@@ -16,6 +16,7 @@
     state_publish_rate: 1000.0            # [Hz] [1, 10000] read-only
     rtf_log_period: 5.0                   # [s] [0, 3600]
     physics:
+      shape: 'disc'                       # read-only
       radius: 0.2                         # [m] [0.001, 10] read-only
       eccentricity: 0.1                   # [m] [0.0001, 10] read-only
       body_mass: 0.974                    # [kg] [0.001, 100] read-only

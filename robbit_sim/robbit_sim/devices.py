@@ -205,7 +205,26 @@ class Epos2Model:
         return self._samples_taken
 
 
-class ServoModel:
+class PlatePosition:
+    """Where the brake plate is, from the horn ``angle`` between ``release_angle`` and
+    ``engage_angle`` [deg]: shared by :class:`ServoModel` and the compiled servo view."""
+
+    @property
+    def _progress(self) -> float:
+        return (self.angle - self.release_angle) / (self.engage_angle - self.release_angle)
+
+    @property
+    def engaged(self) -> bool:
+        """The plate is closed: the horn has reached (or passed) the engage angle."""
+        return self._progress >= 1.0 - 1e-9
+
+    @property
+    def released(self) -> bool:
+        """The plate is fully open: the horn is at (or beyond) the release angle."""
+        return self._progress <= 1e-9
+
+
+class ServoModel(PlatePosition):
     """Parallax standard servo moving the brake plate.
 
     Pulse width [µs] maps linearly to the horn angle [deg]: pulse_min_us → 0°, slope
@@ -301,17 +320,3 @@ class ServoModel:
         step = self.speed_deg_per_s * dt
         delta = target - self.angle
         self.angle = target if abs(delta) <= step else self.angle + math.copysign(step, delta)
-
-    @property
-    def _progress(self) -> float:
-        return (self.angle - self.release_angle) / (self.engage_angle - self.release_angle)
-
-    @property
-    def engaged(self) -> bool:
-        """The plate is closed: the horn has reached (or passed) the engage angle."""
-        return self._progress >= 1.0 - 1e-9
-
-    @property
-    def released(self) -> bool:
-        """The plate is fully open: the horn is at (or beyond) the release angle."""
-        return self._progress <= 1e-9

@@ -30,6 +30,7 @@ from .devices import (
     STATUSWORD_OPERATION_ENABLED,
     STATUSWORD_SWITCH_ON_DISABLED,
     Epos2Model,
+    PlatePosition,
     ServoModel,
 )
 from .physics import RobotParams, Simulator
@@ -393,7 +394,7 @@ class CompiledEpos2(_ModelView):
         return self._p.sample()
 
 
-class CompiledServo(_ModelView):
+class CompiledServo(_ModelView, PlatePosition):
     """ServoModel interface over the compiled period's buffers (backend 'numba')."""
 
     def reset(self) -> None:
@@ -434,16 +435,3 @@ class CompiledServo(_ModelView):
     @property
     def time(self) -> float:
         return float(self._p.dev[self._p.k.D_SERVO_TIME])
-
-    @property
-    def _progress(self) -> float:
-        m = self.model
-        return (self.angle - m.release_angle) / (m.engage_angle - m.release_angle)
-
-    @property
-    def engaged(self) -> bool:
-        return self._progress >= 1.0 - 1e-9
-
-    @property
-    def released(self) -> bool:
-        return self._progress <= 1e-9

@@ -49,8 +49,9 @@ from robbit_msgs.msg import RobotState
 
 from .mocap import NS_PER_S, MocapFrame, SimulatedMocap
 from .motive_csv import read_motive_csv
-from .sim_params import MOCAP_BACKENDS, MOCAP_SPECS
+from .sim_params import MOCAP_SPECS
 
+MOCAP_CHOICES = {spec.name: spec.choices for spec in MOCAP_SPECS if spec.choices}
 _SERVICE_POLL = 0.05  # [s] wall time between executor passes when sim/state is polled
 
 
@@ -131,19 +132,10 @@ class MocapNode(CountedPublishers, RobbitNode):
             )
 
     def _validate(self, parameters):
+        result = robbit_params.check_choices(parameters, MOCAP_CHOICES)
+        if not result.successful:
+            return result
         for p in parameters:
-            if p.name == 'backend' and p.value not in MOCAP_BACKENDS:
-                return SetParametersResult(
-                    successful=False, reason=f'backend must be one of {MOCAP_BACKENDS}'
-                )
-            if p.name == 'up_axis' and p.value not in ('y_up', 'z_up'):
-                return SetParametersResult(
-                    successful=False, reason="up_axis must be 'y_up' or 'z_up'"
-                )
-            if p.name == 'length_units' and p.value not in ('', 'm', 'cm', 'mm'):
-                return SetParametersResult(
-                    successful=False, reason="length_units must be '', 'm', 'cm' or 'mm'"
-                )
             if p.name == 'frame_id' and not p.value:
                 return SetParametersResult(successful=False, reason='frame_id must not be empty')
         return SetParametersResult(successful=True)

@@ -31,12 +31,21 @@ _RP = RobotParams()
 _SERVO_DEFAULT_TRAVEL = ServoModel().travel_time
 
 PHYSICS_SPECS = (
+    ParamSpec(
+        'physics.shape',
+        _RP.shape,
+        '',
+        "foot: 'disc' (radius R) or 'ellipse:A:B' (semi-axes A along the body x axis, "
+        'horizontal at rest, and B along the body y axis in m; radius then unused)',
+        read_only=True,
+    ),
     ParamSpec('physics.radius', _RP.radius, 'm', 'disc radius R', 1e-3, 10.0, True),
     ParamSpec(
         'physics.eccentricity',
         _RP.eccentricity,
         'm',
-        'distance a from the disc centre to the centre of mass (must be < radius)',
+        'distance a from the centre of the disc (ellipse) to the centre of mass, below it at '
+        'rest (must be < radius, < B)',
         1e-4,
         10.0,
         True,

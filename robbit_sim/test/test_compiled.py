@@ -121,6 +121,7 @@ def test_cache_works_from_a_read_only_install(tmp_path):
             subprocess.run(
                 [*runner, sys.executable, '-c', script],
                 env=env,
+                cwd=tmp_path,  # `cd robbit_sim && pytest test`: the source tree is in the cwd
                 capture_output=True,
                 text=True,
                 check=True,

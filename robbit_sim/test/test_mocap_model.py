@@ -20,19 +20,22 @@ def feed(model, seconds, trajectory):
     return frames
 
 
+def lossless(**settings):
+    """A SimulatedMocap that drops no frame (no dropout bursts, no single losses)."""
+    return SimulatedMocap(dropout_probability=0.0, single_frame_loss=0.0, **settings)
+
+
 def line(t):
     return (0.5 * t, 0.1 + 0.01 * t, -3.0 * t)
 
 
 def test_noise_free_frames_sample_the_truth_at_exposure_time():
-    model = SimulatedMocap(
+    model = lossless(
         rate=250.0,
         latency=0.006,
         frame_jitter=0.0001,
         position_noise_std=0.0,
         angle_noise_std=0.0,
-        dropout_probability=0.0,
-        single_frame_loss=0.0,
     )
     frames = feed(model, 1.0, line)
     assert len(frames) == 250 - 1  # exposures in [0, 1 s] minus the ones still in flight
@@ -46,9 +49,7 @@ def test_noise_free_frames_sample_the_truth_at_exposure_time():
 
 
 def test_frames_are_released_after_the_latency():
-    model = SimulatedMocap(
-        latency=0.006, frame_jitter=0.0, dropout_probability=0.0, single_frame_loss=0.0
-    )
+    model = lossless(latency=0.006, frame_jitter=0.0)
     released = {}
     for k in range(100):
         for f in model.add_state(k * MS, 0.0, 0.1, 0.0):
@@ -58,13 +59,7 @@ def test_frames_are_released_after_the_latency():
 
 
 def test_noise_has_the_configured_spread():
-    model = SimulatedMocap(
-        position_noise_std=0.0005,
-        angle_noise_std=0.003,
-        dropout_probability=0.0,
-        single_frame_loss=0.0,
-        seed=3,
-    )
+    model = lossless(position_noise_std=0.0005, angle_noise_std=0.003, seed=3)
     frames = feed(model, 8.0, lambda t: (0.2, 0.1, 0.4))
     positions = np.array([f.position for f in frames])
     phis = np.array([pose_to_planar(f.position, f.orientation)[2] for f in frames])

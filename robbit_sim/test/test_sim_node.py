@@ -164,6 +164,27 @@ def test_invalid_physics_parameters_are_refused_with_the_reason(ros_processes):
     assert 'radius > eccentricity' in sim.log_path.read_text()
 
 
+def test_ellipse_foot_is_selected_by_parameter(ros_processes, test_node):
+    # physics.shape picks the foot: at rest the CoM stands B - a high (not R - a), and the
+    # motor rolls the ellipse forward; an unstable ellipse stops the node with the reason
+    rec = Recorder(test_node)
+    motor, _ = command_publishers(test_node)
+    start_sim(ros_processes, pacing='realtime', realtime_factor=2.0,
+              **{'physics.shape': 'ellipse:0.24:0.18'})  # fmt: skip
+    rec.wait_connected(test_node)
+    test_node.spin_until(lambda: rec.state, timeout=30, what='a state')
+    assert rec.state[0].y == pytest.approx(0.18 - RobotParams().eccentricity, abs=1e-9)
+    test_node.wait_for_subscribers(motor)
+    motor.publish(HwMotorCommand(current_ma=2500))
+    test_node.spin_until(
+        lambda: rec.state and rec.state[-1].phi < -0.05, timeout=30, what='the body rolling'
+    )
+    assert rec.state[-1].x > 0.0
+    bad = start_sim(ros_processes, **{'physics.shape': 'ellipse:0.1:0.3'})
+    assert bad.proc.wait(30) != 0
+    assert 'rest posture is unstable' in bad.log_path.read_text()
+
+
 def test_pacing_parameter_rejects_unknown_modes(ros_processes, test_node):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient

@@ -60,6 +60,9 @@ def test_physics_defaults_are_table_one():
     ('change', 'reason'),
     [
         ({'physics.radius': 0.05}, 'radius > eccentricity'),
+        ({'physics.shape': 'ellipse:0.2'}, "'ellipse:A:B'"),
+        ({'physics.shape': 'ellipse:0.1:0.3'}, 'rest posture is unstable'),
+        ({'physics.shape': 'ellipse:0.2:0.08'}, 'B > eccentricity'),
         ({'physics.dt': 3e-4}, 'whole number'),
         ({'state_publish_rate': 300.0}, 'divide'),
         ({'servo.engage_pulse_us': 1500.0}, 'differ'),

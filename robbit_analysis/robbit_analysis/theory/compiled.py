@@ -11,6 +11,11 @@ kernel loops over its cells inside compiled code. The fixed-point search of one 
 (`_solve_cell`: energy-balance torque, impulse scan, Illinois regula falsi, damped Newton on
 the full map) runs `_cycle` many times without leaving compiled code.
 
+Foot shape: the disc's closed forms (eqs 10, 15), or for an ellipse (MapParams.shape) the
+shape's contact function and radius of curvature as in return_map.py, chosen per evaluation by
+the parameter vector's P_ELLIPSE flag (a branch the processor predicts: the disc's arithmetic is
+unchanged).
+
 Kernels share robbit_sim's compiled-code settings: cache=True (the cache directory is chosen
 by robbit_sim.physics._jit, so a read-only install caches to $XDG_CACHE_HOME/robbit/numba)
 and nogil=True, so a grid splits over threads. Units SI (rad, rad/s, N*m, N*m*s, s, m).
@@ -99,13 +104,24 @@ N_OUT = 26
     P_MGA,  # m g a
     P_MAR,  # m a R
     P_TSCALE,  # flywheel torque per unit of the map's torque (torque_reference)
-) = range(18)
-N_PARAMS = 18
+    P_ELLIPSE,  # 1: the foot is the ellipse of the next entries, 0: the disc
+    P_A2,  # A^2, semi-axis along the body x axis squared
+    P_B2,  # B^2
+    P_REST,  # rest height of the CoM (B - a)
+    P_LOWEST,  # max of sigma_y (a - min(A, B))
+) = range(23)
+N_PARAMS = 23
+
+# Gauss-Legendre rule of the ellipse's rolling distance (as robbit_sim.physics.shape)
+from robbit_sim.physics.shape import GAUSS_NODES, GAUSS_WEIGHTS  # noqa: E402
 
 
 def map_vector(p) -> np.ndarray:
     """Parameter vector of the kernels from MapParams (constants grouped as numpy does)."""
     m, a, r = p.mass, p.eccentricity, p.radius
+    foot = p.foot
+    A, B = foot.semi_axes
+    ellipse = p.ellipse
     return np.array(
         [
             a,
@@ -126,13 +142,33 @@ def map_vector(p) -> np.ndarray:
             m * p.gravity * a,
             m * a * r,
             p.torque_scale,
+            1.0 if ellipse else 0.0,
+            A * A,
+            B * B,
+            foot.rest_height(),
+            foot.lowest_support_y(),
         ]
     )
 
 
 @numba.njit(inline='always', **_JIT)
+def _ellipse_sigma(s, c, pp):
+    """(sigma_x, sigma_y, rho, J_C) of the ellipse at sin(phi) = s, cos(phi) = c."""
+    a, A2, B2 = pp[P_A], pp[P_A2], pp[P_B2]
+    k = math.sqrt(A2 * (s * s) + B2 * (c * c))
+    sx = -a * s + (B2 - A2) * s * c / k
+    sy = a * c - k
+    rho = A2 * B2 / (k * k * k)
+    return sx, sy, rho, pp[P_M] * (sx * sx + sy * sy) + pp[P_IS]
+
+
+@numba.njit(inline='always', **_JIT)
 def _acc(s, c, w, torque, pp):
     """stance_acceleration (eq 15) at sin(phi) = s, cos(phi) = c."""
+    if pp[P_ELLIPSE] != 0.0:
+        sx, _sy, rho, j = _ellipse_sigma(s, c, pp)
+        m = pp[P_M]
+        return -(torque - m * pp[P_G] * sx - m * sx * rho * (w * w)) / j
     return -(torque + pp[P_MGA] * s + pp[P_MAR] * (w * w) * s) / (pp[P_JA] - pp[P_JB] * c)
 
 
@@ -188,8 +224,13 @@ def _rk4(phi, w, s, c, torque, h, pp, k1w):
 def _force(s, c, w, acc, pp):
     """contact_force at sin(phi) = s, cos(phi) = c -> (normal [N], friction ratio)."""
     a, r, m = pp[P_A], pp[P_R], pp[P_M]
-    x_ddot = acc * (a * c - r) - a * s * (w * w)
-    y_ddot = a * s * acc + a * c * (w * w)
+    if pp[P_ELLIPSE] != 0.0:
+        sx, sy, rho, _j = _ellipse_sigma(s, c, pp)
+        x_ddot = sy * acc + sx * (w * w)
+        y_ddot = -sx * acc + (rho + sy) * (w * w)
+    else:
+        x_ddot = acc * (a * c - r) - a * s * (w * w)
+        y_ddot = a * s * acc + a * c * (w * w)
     tangential, normal = m * x_ddot, m * (y_ddot + pp[P_G])
     ratio = abs(tangential) / normal if normal > 0.0 else math.inf
     return normal, ratio
@@ -214,7 +255,9 @@ def _event(mode, tau, phi, w, acc, fly, charge_rate, dz, target, k):
 def _touchdown_time(phi0, rate0, alpha, t_on, y0, vy0, pp):
     """First root t > 0 of the flight gap (eq 12): sample bracket, safeguarded Newton."""
     g, a, r = pp[P_G], pp[P_A], pp[P_R]
-    t_max = (vy0 + math.sqrt(vy0 * vy0 + 2.0 * g * max(y0 + a - r, 0.0))) / g
+    ellipse = pp[P_ELLIPSE] != 0.0
+    top = y0 + pp[P_LOWEST] if ellipse else y0 + a - r
+    t_max = (vy0 + math.sqrt(vy0 * vy0 + 2.0 * g * max(top, 0.0))) / g
     t_max = max(t_max, 1e-9)
     n = int(pp[P_SAMPLES])
     lo = 0.0
@@ -224,7 +267,11 @@ def _touchdown_time(phi0, rate0, alpha, t_on, y0, vy0, pp):
         ts = t_max * (i / n)
         late = max(ts - t_on, 0.0)
         ph = phi0 + rate0 * ts + 0.5 * alpha * (late * late)
-        gap = y0 + vy0 * ts - 0.5 * g * (ts * ts) + a * math.cos(ph) - r
+        if ellipse:
+            gap = y0 + vy0 * ts - 0.5 * g * (ts * ts)
+            gap = gap + _ellipse_sigma(math.sin(ph), math.cos(ph), pp)[1]
+        else:
+            gap = y0 + vy0 * ts - 0.5 * g * (ts * ts) + a * math.cos(ph) - r
         if gap <= 0.0 or i == n:
             hi = ts
             lo = prev if i > 1 else 0.0
@@ -235,8 +282,13 @@ def _touchdown_time(phi0, rate0, alpha, t_on, y0, vy0, pp):
         late = max(t - t_on, 0.0)
         ph = phi0 + rate0 * t + 0.5 * alpha * (late * late)
         rate = rate0 + alpha * late
-        f = y0 + vy0 * t - 0.5 * g * (t * t) + a * math.cos(ph) - r
-        df = vy0 - g * t - a * math.sin(ph) * rate
+        if ellipse:
+            sx, sy, _rho, _j = _ellipse_sigma(math.sin(ph), math.cos(ph), pp)
+            f = y0 + vy0 * t - 0.5 * g * (t * t) + sy
+            df = vy0 - g * t + sx * rate
+        else:
+            f = y0 + vy0 * t - 0.5 * g * (t * t) + a * math.cos(ph) - r
+            df = vy0 - g * t - a * math.sin(ph) * rate
         if f > 0.0:
             lo = t
         else:
@@ -276,12 +328,21 @@ def _prestance(phi0, w0, torque, dzeta, pp, mode, out, j):
     torque = torque * pp[P_TSCALE]
 
     # 1. take-off (eqs 9, 11)
+    ellipse = pp[P_ELLIPSE] != 0.0
     s0, c0 = math.sin(phi0), math.cos(phi0)
-    vx0 = w0 * (a * c0 - r)
-    vy0 = a * s0 * w0
-    y0 = r - a * c0
     w_up = w0 + dzeta / i_s
-    if not (vy0 - a * s0 * w_up > 0.0):
+    if ellipse:
+        sx0, sy0, _rho, _j = _ellipse_sigma(s0, c0, pp)
+        vx0 = w0 * sy0
+        vy0 = -sx0 * w0
+        y0 = -sy0
+        gap_rate = vy0 + sx0 * w_up
+    else:
+        vx0 = w0 * (a * c0 - r)
+        vy0 = a * s0 * w0
+        y0 = r - a * c0
+        gap_rate = vy0 - a * s0 * w_up
+    if not (gap_rate > 0.0):
         flags |= NO_TAKEOFF
 
     # 2. flight (eqs 12-14)
@@ -303,10 +364,16 @@ def _prestance(phi0, w0, torque, dzeta, pp, mode, out, j):
 
     # 3. touchdown (eq 5, epsilon = 0, no slip)
     s_td, c_td = math.sin(phi_td), math.cos(phi_td)
-    j_td = pp[P_JA] - pp[P_JB] * c_td
-    w_td = (i_s * w_td_minus + m * (a * s_td * vy_td - (r - a * c_td) * vx_td)) / j_td
-    vx_plus = w_td * (a * c_td - r)
-    vy_plus = a * s_td * w_td
+    if ellipse:
+        sx_td, sy_td, _rho, j_td = _ellipse_sigma(s_td, c_td, pp)
+        w_td = (i_s * w_td_minus + m * (sy_td * vx_td - sx_td * vy_td)) / j_td
+        vx_plus = w_td * sy_td
+        vy_plus = -sx_td * w_td
+    else:
+        j_td = pp[P_JA] - pp[P_JB] * c_td
+        w_td = (i_s * w_td_minus + m * (a * s_td * vy_td - (r - a * c_td) * vx_td)) / j_td
+        vx_plus = w_td * (a * c_td - r)
+        vy_plus = a * s_td * w_td
     impact_n = m * (vy_plus - vy_td)
     impact_t = m * (vx_plus - vx_td)
     if not (impact_n > 0.0):
@@ -367,6 +434,20 @@ def _prestance(phi0, w0, torque, dzeta, pp, mode, out, j):
 
 
 @numba.njit(**_JIT)
+def _ellipse_roll(phi_start, phi_end, pp):
+    """Ellipse.roll_distance: a (sin phi_end - sin phi_start) - integral of k dphi [m]."""
+    A2, B2 = pp[P_A2], pp[P_B2]
+    half = 0.5 * (phi_end - phi_start)
+    mid = 0.5 * (phi_end + phi_start)
+    total = 0.0
+    for i in range(GAUSS_NODES.size):
+        ph = mid + half * GAUSS_NODES[i]
+        s, c = math.sin(ph), math.cos(ph)
+        total += math.sqrt(A2 * (s * s) + B2 * (c * c)) * GAUSS_WEIGHTS[i]
+    return pp[P_A] * (math.sin(phi_end) - math.sin(phi_start)) - half * total
+
+
+@numba.njit(**_JIT)
 def _end(out, j, pp, mode, reached, ph0, ww0, t0, s0, c0, acc_start, min_normal, max_ratio):
     """Newton on the length of the last partial step (if the event was reached from the step
     at ph0, ww0, t0) and the cycle's figures into out[:, j]. Returns the flags."""
@@ -409,7 +490,10 @@ def _end(out, j, pp, mode, reached, ph0, ww0, t0, s0, c0, acc_start, min_normal,
     nan = 1.0 if (flags & FATAL) == 0 else math.nan
     t_f, phi_td = out[O_FLIGHT, j], out[O_TD_PHI, j]
     stance_time = out[O_HOLD_LEFT, j] + tau_end
-    stance_dx = a * (math.sin(phi_e) - math.sin(phi_td)) - r * (phi_e - phi_td)
+    if pp[P_ELLIPSE] != 0.0:
+        stance_dx = _ellipse_roll(phi_td, phi_e, pp)
+    else:
+        stance_dx = a * (math.sin(phi_e) - math.sin(phi_td)) - r * (phi_e - phi_td)
     out[O_PHI, j] = phi_e * nan
     out[O_PHI_DOT, j] = w_e * nan
     out[O_FLAGS, j] = flags
@@ -617,6 +701,9 @@ def map_cells_scalar(phi0, w0, torque, dzeta, pp, mode, out):
 @numba.njit(inline='always', **_JIT)
 def _energy(phi, w, pp):
     """takeoff_energy: 1/2 J_C phi_dot^2 + m g a (1 - cos phi) [J]."""
+    if pp[P_ELLIPSE] != 0.0:
+        _sx, sy, _rho, j = _ellipse_sigma(math.sin(phi), math.cos(phi), pp)
+        return 0.5 * j * (w * w) + pp[P_M] * pp[P_G] * (-sy - pp[P_REST])
     c = math.cos(phi)
     return 0.5 * (pp[P_JA] - pp[P_JB] * c) * (w * w) + pp[P_MGA] * (1.0 - c)
 

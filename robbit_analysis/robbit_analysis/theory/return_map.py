@@ -18,13 +18,23 @@ the flywheel's relative speed at the impulse limit. One cycle for a control beta
 
 Modelling decisions shared with robbit_sim (docs/design.md §2): translational mass is
 RobotParams.mass (mass_model), flywheel axis at the centre of mass, torque T on the side of
-`torque_reference` ('flywheel': T acts on the flywheel; 'motor': T is the motor torque and the
-flywheel gets gear_ratio * T, as the motor driver converts it; every torque in and out of the
+`torque_reference` ('motor', the default, docs/fidelity.md: T is the motor torque and the
+flywheel gets gear_ratio * T, as the motor driver converts it; 'flywheel': T acts on the
+flywheel; every torque in and out of the
 map and the fixed-point search is on that side), torque held at zero for `hold_time` after
 the brake and *not* gated by contact (so a long flight already charges the flywheel;
 `torque_gating='contact'` gives the paper's idealised "torque from touchdown" instead).
 Angles follow docs/design.md §2: phi = 0 with the centre of mass below the disc centre, forward
 rolling has phi_dot < 0, take-off angles of forward gaits < 0.
+
+Foot shape (`shape`): the disc (eqs 10, 15) or an ellipse 'ellipse:A:B' (semi-axes A along the
+body x axis, B along the body y axis; robbit_sim.physics.shape.Ellipse). The ellipse uses the
+same cycle with the shape's contact function sigma(phi) and radius of curvature rho(phi) in
+place of eq 10's closed forms (docs/model.md, "Other strictly convex feet"): stance
+J_C phi_ddot + 1/2 J_C' phi_dot^2 + V' = -T with J_C = m |sigma|^2 + I_S, V = -m g sigma_y,
+i.e. phi_ddot = -(T - m g sigma_x - m sigma_x rho phi_dot^2) / J_C; gap y + sigma_y(phi);
+rolling CoM velocity (sigma_y, -sigma_x) phi_dot; advance over a stance the integral of
+sigma_y dphi. The disc keeps its closed forms (so its results do not change).
 
 Everything is vectorised over numpy arrays (states and controls broadcast together). Two
 backends give the same results to round-off: 'numba' (default) runs each cell's cycle in
@@ -87,8 +97,8 @@ class MapParams:
     the map itself is no-slip); hold_time: torque off after the brake [s]; torque_gating
     'hold' (sim and stack) or 'contact' (torque from touchdown, paper's idealisation);
     step: RK4 step in stance [s]; max_stance_time [s]; flight_samples: gap samples used to
-    bracket the first touchdown root; torque_reference 'flywheel' or 'motor' (the side the
-    map's torques are given on) with gear_ratio (motor turns per flywheel turn).
+    bracket the first touchdown root; torque_reference 'motor' (default) or 'flywheel' (the
+    side the map's torques are given on) with gear_ratio (motor turns per flywheel turn).
     """
 
     radius: float = 0.2
@@ -103,12 +113,15 @@ class MapParams:
     step: float = 1e-3
     max_stance_time: float = 5.0
     flight_samples: int = 64
-    torque_reference: str = 'flywheel'
+    torque_reference: str = 'motor'
     gear_ratio: float = 2.4
+    shape: str = 'disc'
 
     def __post_init__(self):
-        if not self.radius > self.eccentricity > 0.0:
-            raise ValueError('need radius > eccentricity > 0')
+        from robbit_sim.physics.shape import parse_shape
+
+        # the foot: 'disc' (radius, eccentricity) or 'ellipse:A:B' (radius unused)
+        object.__setattr__(self, '_foot', parse_shape(self.shape, self.radius, self.eccentricity))
         if min(self.mass, self.body_inertia, self.flywheel_inertia, self.gravity) <= 0.0:
             raise ValueError('mass, inertias and gravity must be positive')
         if self.torque_gating not in ('hold', 'contact'):
@@ -122,6 +135,16 @@ class MapParams:
             )
         if not self.gear_ratio > 0.0:
             raise ValueError(f'gear_ratio must be > 0, got {self.gear_ratio}')
+
+    @property
+    def foot(self):
+        """The foot shape: robbit_sim.physics.shape.OffCentredDisc or Ellipse."""
+        return self._foot
+
+    @property
+    def ellipse(self):
+        """The foot is an ellipse (the map uses its contact function, not eq 10)."""
+        return self._foot.kind == 'ellipse'
 
     @property
     def torque_scale(self):
@@ -141,7 +164,7 @@ class MapParams:
 
         Uses robot.mass (which follows mass_model) and robot.gear_ratio; the torque side is
         not a physics parameter (the stack's nodes carry it), so pass torque_reference as an
-        override ('flywheel' by default).
+        override ('motor' by default).
         """
         values = dict(
             radius=float(robot.radius),
@@ -152,6 +175,7 @@ class MapParams:
             gravity=float(robot.gravity),
             friction=float(robot.friction),
             gear_ratio=float(robot.gear_ratio),
+            shape=str(robot.shape),
         )
         values.update(overrides)
         return cls(**values)
@@ -172,8 +196,20 @@ class MapParams:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+def _sigma(phi, p):
+    """(sigma_x, sigma_y, rho) [m] of the foot at phi: contact point from the CoM, and the
+    radius of curvature there."""
+    s, c = np.sin(phi), np.cos(phi)
+    sx, sy = p.foot.support(s, c)
+    return sx, sy, p.foot.curvature_radius(s, c)
+
+
 def contact_inertia(phi, p):
-    """J_C(phi) = m R^2 + m a^2 + I_S - 2 m R a cos(phi): body inertia about the contact point."""
+    """J_C(phi) = m R^2 + m a^2 + I_S - 2 m R a cos(phi): body inertia about the contact point
+    (any foot: m |sigma(phi)|^2 + I_S)."""
+    if p.ellipse:
+        sx, sy = p.foot.support(np.sin(phi), np.cos(phi))
+        return p.mass * (sx * sx + sy * sy) + p.body_inertia
     return (
         p.mass * (p.radius**2 + p.eccentricity**2)
         + p.body_inertia
@@ -182,7 +218,11 @@ def contact_inertia(phi, p):
 
 
 def posture_energy(phi, p):
-    """m g a (1 - cos phi) [J]: potential energy of rolling posture phi above the rest posture."""
+    """m g a (1 - cos phi) [J]: potential energy of rolling posture phi above the rest posture
+    (any foot: m g (-sigma_y(phi) - rest height))."""
+    if p.ellipse:
+        sy = p.foot.support(np.sin(phi), np.cos(phi))[1]
+        return p.mass * p.gravity * (-sy - p.foot.rest_height())
     return p.mass * p.gravity * p.eccentricity * (1.0 - np.cos(phi))
 
 
@@ -192,20 +232,35 @@ def takeoff_energy(phi, phi_dot, p):
 
 
 def rolling_velocity(phi, phi_dot, p):
-    """Centre-of-mass velocity (x_dot, y_dot) [m/s] of the disc rolling without slip (eq 1)."""
+    """Centre-of-mass velocity (x_dot, y_dot) [m/s] of the foot rolling without slip (eq 1):
+    (sigma_y, -sigma_x) phi_dot."""
+    if p.ellipse:
+        sx, sy = p.foot.support(np.sin(phi), np.cos(phi))
+        return phi_dot * sy, -sx * phi_dot
     a, r = p.eccentricity, p.radius
     return phi_dot * (a * np.cos(phi) - r), a * np.sin(phi) * phi_dot
 
 
 def stance_acceleration(phi, phi_dot, torque, p):
-    """phi_ddot [rad/s^2] of eq 15 (rolling under body torque -T)."""
+    """phi_ddot [rad/s^2] of eq 15 (rolling under body torque -T); any foot:
+    -(T - m g sigma_x - m sigma_x rho phi_dot^2) / J_C."""
+    if p.ellipse:
+        sx, sy, rho = _sigma(phi, p)
+        m = p.mass
+        j = m * (sx * sx + sy * sy) + p.body_inertia
+        return -(torque - m * p.gravity * sx - m * sx * rho * phi_dot**2) / j
     a, r, m = p.eccentricity, p.radius, p.mass
     s = np.sin(phi)
     return -(torque + m * p.gravity * a * s + m * a * r * phi_dot**2 * s) / contact_inertia(phi, p)
 
 
 def contact_force(phi, phi_dot, phi_ddot, p):
-    """Ground force on the rolling disc (tangential, normal) [N] from the CoM acceleration."""
+    """Ground force on the rolling foot (tangential, normal) [N] from the CoM acceleration."""
+    if p.ellipse:
+        sx, sy, rho = _sigma(phi, p)
+        x_ddot = sy * phi_ddot + sx * phi_dot**2
+        y_ddot = -sx * phi_ddot + (rho + sy) * phi_dot**2
+        return p.mass * x_ddot, p.mass * (y_ddot + p.gravity)
     a, r, m = p.eccentricity, p.radius, p.mass
     s, c = np.sin(phi), np.cos(phi)
     x_ddot = phi_ddot * (a * c - r) - a * s * phi_dot**2
@@ -258,14 +313,29 @@ def _flight_phi(t, phi0, rate0, alpha, t_on):
 def _first_touchdown(phi0, rate0, alpha, t_on, y0, vy0, p):
     """First root t > 0 of the gap in flight (eq 12), all elements at once."""
     g, a, r = p.gravity, p.eccentricity, p.radius
-    # Upper bound: the gap is at most y(t) + a - R, which is <= 0 from t_max on.
-    t_max = (vy0 + np.sqrt(vy0**2 + 2.0 * g * np.maximum(y0 + a - r, 0.0))) / g
+    ellipse = p.ellipse
+
+    def gap_and_rate(ph, rate, t):
+        # gap y + sigma_y(phi) and its time derivative y_dot + sigma_x(phi) phi_dot
+        y, vy = y0 + vy0 * t - 0.5 * g * t**2, vy0 - g * t
+        if ellipse:
+            sx, sy = p.foot.support(np.sin(ph), np.cos(ph))
+            return y + sy, vy + sx * rate
+        return y + a * np.cos(ph) - r, vy - a * np.sin(ph) * rate
+
+    # Upper bound: the gap is at most y(t) + a - R (max sigma_y), <= 0 from t_max on.
+    top = y0 + p.foot.lowest_support_y() if ellipse else y0 + a - r
+    t_max = (vy0 + np.sqrt(vy0**2 + 2.0 * g * np.maximum(top, 0.0))) / g
     t_max = np.maximum(t_max, 1e-9)
     n = p.flight_samples
     frac = np.arange(1, n + 1) / n
     ts = t_max[:, None] * frac[None, :]
     ph, _ = _flight_phi(ts, phi0[:, None], rate0[:, None], alpha[:, None], t_on[:, None])
-    gap = y0[:, None] + vy0[:, None] * ts - 0.5 * g * ts**2 + a * np.cos(ph) - r
+    if ellipse:
+        gap = y0[:, None] + vy0[:, None] * ts - 0.5 * g * ts**2
+        gap = gap + p.foot.support(np.sin(ph), np.cos(ph))[1]
+    else:
+        gap = y0[:, None] + vy0[:, None] * ts - 0.5 * g * ts**2 + a * np.cos(ph) - r
     below = gap <= 0.0
     below[:, -1] = True
     idx = np.argmax(below, axis=1)
@@ -276,8 +346,7 @@ def _first_touchdown(phi0, rate0, alpha, t_on, y0, vy0, p):
     done = np.zeros(t.shape, dtype=bool)
     for _ in range(40):
         ph, rate = _flight_phi(t, phi0, rate0, alpha, t_on)
-        f = y0 + vy0 * t - 0.5 * g * t**2 + a * np.cos(ph) - r
-        df = vy0 - g * t - a * np.sin(ph) * rate
+        f, df = gap_and_rate(ph, rate, t)
         positive = f > 0.0
         lo = np.where(positive, t, lo)
         hi = np.where(positive, hi, t)
@@ -363,9 +432,14 @@ def _takeoff_flight_impact(phi0, w0, torque, dzeta, p):
     # 1. Take-off (eqs 9, 11): the body turns back by dzeta / I_S; the flywheel, locked to it,
     # leaves with the same absolute speed.
     vx0, vy0 = rolling_velocity(phi0, w0, p)
-    y0 = r - a * np.cos(phi0)
     w_up = w0 + dzeta / i_s
-    gap_rate = vy0 - a * np.sin(phi0) * w_up  # eq 6
+    if p.ellipse:
+        sx0, sy0 = p.foot.support(np.sin(phi0), np.cos(phi0))
+        y0 = -sy0
+        gap_rate = vy0 + sx0 * w_up  # eq 6
+    else:
+        y0 = r - a * np.cos(phi0)
+        gap_rate = vy0 - a * np.sin(phi0) * w_up  # eq 6
     flags[~(gap_rate > 0.0)] |= NO_TAKEOFF
 
     # 2. Flight (eqs 12-14). Torque T on the body (-T) from t_on on, if not gated by contact.
@@ -385,7 +459,12 @@ def _takeoff_flight_impact(phi0, w0, torque, dzeta, p):
     # 3. Touchdown (eq 5, epsilon = 0, no slip): angular momentum about the contact point.
     s_td, c_td = np.sin(phi_td), np.cos(phi_td)
     j_td = contact_inertia(phi_td, p)
-    w_td = (i_s * w_td_minus + m * (a * s_td * vy_td - (r - a * c_td) * vx_td)) / j_td
+    if p.ellipse:
+        # moment of the CoM momentum about the contact point: (-sigma) x m v
+        sx_td, sy_td = p.foot.support(s_td, c_td)
+        w_td = (i_s * w_td_minus + m * (sy_td * vx_td - sx_td * vy_td)) / j_td
+    else:
+        w_td = (i_s * w_td_minus + m * (a * s_td * vy_td - (r - a * c_td) * vx_td)) / j_td
     vx_plus, vy_plus = rolling_velocity(phi_td, w_td, p)
     impact_n = m * (vy_plus - vy_td)
     impact_t = m * (vx_plus - vx_td)
@@ -498,8 +577,13 @@ def _finish(c, phi_e, w_e, tau, reached, p):
     flags[live & (monitor.min_normal <= 0.0)] |= STANCE_PULLS
     flags[live & (monitor.max_ratio > p.friction)] |= STANCE_SLIPS
     stance_time = c.hold_left + tau
-    # Rolling advance in closed form: dx/dphi = a cos(phi) - R.
-    stance_dx = p.eccentricity * (np.sin(phi_e) - np.sin(c.phi_td)) - p.radius * (phi_e - c.phi_td)
+    # Rolling advance: dx/dphi = sigma_y (disc: a cos(phi) - R, in closed form).
+    if p.ellipse:
+        stance_dx = p.foot.roll_distance(c.phi_td, phi_e)
+    else:
+        stance_dx = p.eccentricity * (np.sin(phi_e) - np.sin(c.phi_td)) - p.radius * (
+            phi_e - c.phi_td
+        )
     nan_if_fatal = np.where((flags & FATAL) == 0, 1.0, np.nan)
     return MapResult(
         phi=phi_e * nan_if_fatal,

@@ -19,7 +19,7 @@ import time
 
 import serial
 
-from robbit_control.serial_port import PORT_ERRORS
+from robbit_control.serial_port import PORT_ERRORS, SerialPortOwner
 from robbit_protocols.epos2 import framing
 from robbit_protocols.epos2.framing import ANSWER_OPCODE, FRAMING_V1, FRAMING_V2, NEG_ACK, OK_ACK
 from robbit_protocols.epos2.objects import ObjectDef, abort_text, decode, encode
@@ -80,7 +80,7 @@ class LinkStats:
     latencies: deque = field(default_factory=lambda: deque(maxlen=10000))  # seconds, ok only
 
 
-class Epos2Client:
+class Epos2Client(SerialPortOwner):
     """ReadObject / WriteObject over a serial port.
 
     ``port`` is a device path or a pyserial URL (``socket://``, ``spy://``, ``loop://``).
@@ -143,26 +143,12 @@ class Epos2Client:
 
     def close(self) -> None:
         with self._lock:
-            ser, self._serial = self._serial, None
-            if ser is not None:
-                with contextlib.suppress(*PORT_ERRORS):
-                    ser.close()
+            super().close()
 
     def reopen(self) -> None:
         with self._lock:
             self.close()
             self.open()
-
-    @property
-    def is_open(self) -> bool:
-        return self._serial is not None
-
-    def __enter__(self) -> Epos2Client:
-        self.open()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     # ------------------------------------------------------------------ objects
     def read_object(self, obj: ObjectDef, retries: int | None = None) -> int:

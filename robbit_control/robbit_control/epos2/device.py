@@ -11,10 +11,10 @@ current.
 
 from __future__ import annotations
 
-from collections import deque
 import time
 from typing import NamedTuple
 
+from robbit_control.seams import RateMeter
 from robbit_protocols.epos2 import objects as od
 
 from .client import Epos2Client, Epos2Error, Epos2LinkError
@@ -61,7 +61,7 @@ class Epos2Device:
         self.last_feedback: Epos2Feedback | None = None
         self.cycles = 0
         self.last_cycle_duration = 0.0
-        self._cycle_starts: deque[float] = deque(maxlen=max(2, rate_window))
+        self._cycle_starts = RateMeter(rate_window)
 
     # ------------------------------------------------------------------ bring-up
     def bring_up(self) -> None:
@@ -116,7 +116,7 @@ class Epos2Device:
         if not self.enabled:
             raise Epos2StateError(f'EPOS2 not enabled: {self.fault or "bring_up() first"}')
         start = time.perf_counter()
-        self._cycle_starts.append(start)
+        self._cycle_starts.tick(start)
         setpoint = max(-self.max_current_ma, min(self.max_current_ma, round(current_ma)))
         client = self.client
         try:
@@ -145,10 +145,7 @@ class Epos2Device:
     @property
     def cycle_rate(self) -> float:
         """Achieved cycle rate over the last ``rate_window`` cycles [Hz] (0 until measured)."""
-        starts = self._cycle_starts
-        if len(starts) < 2 or starts[-1] <= starts[0]:
-            return 0.0
-        return (len(starts) - 1) / (starts[-1] - starts[0])
+        return self._cycle_starts.rate
 
     # ------------------------------------------------------------------ stopping
     def zero_current(self) -> bool:

@@ -19,6 +19,12 @@ call costs ~0.5-1 µs of dispatch, so the kernels that matter for speed run many
 State of a batch: a (N_ROWS, n) float64 array, rows q (x, y, φ, θ), u (ẋ, ẏ, φ̇, θ̇), then the
 brake: last command (ideal model), plate position in steps, plate blocking, pin locked (servo
 model), stored as floats. Parameters: a float64 vector built by `physics_vector(params)`.
+
+Foot shape: the disc (σ = (−a sin φ, a cos φ − R)) or the ellipse (shape.Ellipse). The choice is
+made once per kernel call, outside the robot and step loops: every kernel's body is an
+inline='always' function of a literal `ellipse` flag, called twice (`if ellipse: body(True)
+else: body(False)`), so each branch is compiled with its contact function folded in and the
+disc's hot loop is the disc's alone (bench/bench_physics.py measures it).
 Kernels are compiled with cache=True (see _jit.py for where the cache goes) and nogil=True,
 so threads can run chunks in parallel.
 """
@@ -49,9 +55,15 @@ N_INFO = 4
 _JIT = dict(cache=True, nogil=True, error_model='numpy')
 
 
+SHAPE_DISC, SHAPE_ELLIPSE = 0.0, 1.0
+PP_SHAPE = 18  # index of the shape flag in the parameter vector
+
+
 def physics_vector(params, shape) -> np.ndarray:
-    """Parameter vector of the kernels from RobotParams and an OffCentredDisc shape."""
+    """Parameter vector of the kernels from RobotParams and an OffCentredDisc or Ellipse."""
     p = params
+    ellipse = shape.kind == 'ellipse'
+    A, B = shape.semi_axes
     return np.array(
         [
             p.dt,
@@ -66,12 +78,15 @@ def physics_vector(params, shape) -> np.ndarray:
             2.0 * math.pi / p.brake_pins,
             float(round(p.servo_travel_time / p.dt)),
             shape.eccentricity,
-            shape.radius,
+            0.0 if ellipse else shape.radius,
             p.flywheel_inertia,
             p.mass,
             p.body_inertia,
             p.gravity,
             shape.rest_height(),
+            SHAPE_ELLIPSE if ellipse else SHAPE_DISC,
+            A * A,
+            B * B,
         ]
     )
 
@@ -93,6 +108,8 @@ def _params(pp):
         pp[11],
         pp[12],
         pp[13],
+        pp[19],
+        pp[20],
     )
 
 
@@ -156,13 +173,24 @@ def _contact(cn, ct, Gnn, Gnt, Gtt, mu, active, det):
 
 
 @numba.njit(inline='always', **_JIT)
-def _step(s, P, torque, brake):
-    """One dt of one robot (Simulator.step). s: the 12 state values, P: `_params`.
+def _support(phi, a, R, A2, B2, ellipse):
+    """σ = (σ_x, σ_y) of the disc or (ellipse, a literal at every call site) the ellipse."""
+    if ellipse:
+        sn, cs = math.sin(phi), math.cos(phi)
+        k = math.sqrt(A2 * (sn * sn) + B2 * (cs * cs))
+        return -a * sn + (B2 - A2) * sn * cs / k, a * cs - k
+    return -a * math.sin(phi), a * math.cos(phi) - R
+
+
+@numba.njit(inline='always', **_JIT)
+def _step(s, P, torque, brake, ellipse):
+    """One dt of one robot (Simulator.step). s: the 12 state values, P: `_params`;
+    ellipse: the foot (a literal True/False at every call site, see the module docstring).
 
     Returns (new state, Λ_n, Λ_t, locked, lock impulse, fallback used).
     """
     h, inv_m, inv_IS, inv_I_locked, lock_share, th_gain, hg, mu = P[:8]
-    servo, pitch, n_travel, a, R, I_R = P[8:]
+    servo, pitch, n_travel, a, R, I_R, A2, B2 = P[8:]
     x, y, phi, th, xd, yd, phid, thd, prev, plate, blocking, locked = s
 
     hT = h * torque
@@ -202,8 +230,7 @@ def _step(s, P, torque, brake):
         k_rot = inv_IS
         k_th = inv_IS
 
-    sx = -a * math.sin(phi)
-    sy = a * math.cos(phi) - R
+    sx, sy = _support(phi, a, R, A2, B2, ellipse)
     active = y + sy <= 0.0
     cn = yd_f + sx * phid_f
     ct = xd - sy * phid_f
@@ -236,16 +263,12 @@ def _step(s, P, torque, brake):
     )
 
 
-@numba.njit(**_JIT)
-def step_batch(S, pp, torque, brake, info):
-    """One step of every robot. torque (n,) [N·m], brake (n,) bool; info (N_INFO, n) out.
-
-    Returns the number of contact-solver fallbacks.
-    """
+@numba.njit(inline='always', **_JIT)
+def _step_batch(S, pp, torque, brake, info, ellipse):
     P = _params(pp)
     fallbacks = 0
     for j in range(S.shape[1]):
-        s, ln, lt, lock, lock_impulse, fb = _step(_load(S, j), P, torque[j], brake[j])
+        s, ln, lt, lock, lock_impulse, fb = _step(_load(S, j), P, torque[j], brake[j], ellipse)
         _store(S, j, s)
         info[0, j] = ln
         info[1, j] = lt
@@ -256,11 +279,18 @@ def step_batch(S, pp, torque, brake, info):
 
 
 @numba.njit(**_JIT)
-def run_hold(S, pp, torque, brake, steps, info):
-    """`steps` steps of every robot with fixed torque (n,) and brake level (n,).
+def step_batch(S, pp, torque, brake, info):
+    """One step of every robot. torque (n,) [N·m], brake (n,) bool; info (N_INFO, n) out.
 
-    info (N_INFO, n) receives the last step's. Returns the number of solver fallbacks.
+    Returns the number of contact-solver fallbacks.
     """
+    if pp[PP_SHAPE] == SHAPE_ELLIPSE:
+        return _step_batch(S, pp, torque, brake, info, True)
+    return _step_batch(S, pp, torque, brake, info, False)
+
+
+@numba.njit(inline='always', **_JIT)
+def _run_hold(S, pp, torque, brake, steps, info, ellipse):
     P = _params(pp)
     fallbacks = 0
     for j in range(S.shape[1]):
@@ -270,7 +300,7 @@ def run_hold(S, pp, torque, brake, steps, info):
         ln = lt = lock_impulse = 0.0
         lock = False
         for _ in range(steps):
-            s, ln, lt, lock, lock_impulse, fb = _step(s, P, T, b)
+            s, ln, lt, lock, lock_impulse, fb = _step(s, P, T, b, ellipse)
             fallbacks += fb
         _store(S, j, s)
         info[0, j] = ln
@@ -278,6 +308,17 @@ def run_hold(S, pp, torque, brake, steps, info):
         info[2, j] = 1.0 if lock else 0.0
         info[3, j] = lock_impulse
     return fallbacks
+
+
+@numba.njit(**_JIT)
+def run_hold(S, pp, torque, brake, steps, info):
+    """`steps` steps of every robot with fixed torque (n,) and brake level (n,).
+
+    info (N_INFO, n) receives the last step's. Returns the number of solver fallbacks.
+    """
+    if pp[PP_SHAPE] == SHAPE_ELLIPSE:
+        return _run_hold(S, pp, torque, brake, steps, info, True)
+    return _run_hold(S, pp, torque, brake, steps, info, False)
 
 
 # -- sweep chunk: the MSI cycle at every physics step -------------------------------------------
@@ -289,6 +330,20 @@ TIME_EPS = 1e-9  # as robbit_control.msi.TIME_EPS
 
 @numba.njit(**_JIT)
 def msi_chunk(S, pp, torque, limit, gain, hold, release, steps, window_start, events, n_events):
+    """Run n robots from their state over `steps` steps with the MSI cycle (see _msi_chunk)."""
+    if pp[PP_SHAPE] == SHAPE_ELLIPSE:
+        return _msi_chunk(
+            S, pp, torque, limit, gain, hold, release, steps, window_start, events, n_events, True
+        )
+    return _msi_chunk(
+        S, pp, torque, limit, gain, hold, release, steps, window_start, events, n_events, False
+    )
+
+
+@numba.njit(inline='always', **_JIT)
+def _msi_chunk(
+    S, pp, torque, limit, gain, hold, release, steps, window_start, events, n_events, ellipse
+):
     """Run n robots from their state over `steps` steps with the MSI cycle (MsiCycle semantics).
 
     At step k (time t = k·dt) the cycle sees θ̇ before the step, as the numpy sweep does.
@@ -337,7 +392,7 @@ def msi_chunk(S, pp, torque, limit, gain, hold, release, steps, window_start, ev
             holding = phase == HOLD
             tq = 0.0 if holding else T
             brake = fired or (holding and since < release - TIME_EPS)
-            s, ln, _lt, _lock, _lock_impulse, fb = _step(s, P, tq, brake)
+            s, ln, _lt, _lock, _lock_impulse, fb = _step(s, P, tq, brake, ellipse)
             fallbacks += fb
             if k >= window_start and not ln > 0.0:
                 air += 1
@@ -532,6 +587,14 @@ def snapshot(S, pp, dev, in_contact):
 
 @numba.njit(**_JIT)
 def hardware_period(S, pp, dev, dp, ints, steps):
+    """One control period of robot 0 of S with the device models (see _hardware_period)."""
+    if pp[PP_SHAPE] == SHAPE_ELLIPSE:
+        return _hardware_period(S, pp, dev, dp, ints, steps, True)
+    return _hardware_period(S, pp, dev, dp, ints, steps, False)
+
+
+@numba.njit(inline='always', **_JIT)
+def _hardware_period(S, pp, dev, dp, ints, steps, ellipse):
     """One control period of robot 0 of S: per physics step the EPOS2 update (θ, θ̇ before the
     step), the servo update, then the physics step with the brake level the servo gives.
 
@@ -552,7 +615,7 @@ def hardware_period(S, pp, dev, dp, ints, steps):
             brake = (dev[D_PULSE] > dp[S_MIDPOINT]) == (dp[S_ENGAGE_SIDE] != 0.0)
         else:
             brake = dev[D_SERVO_BLOCKING] != 0.0
-        s, ln, lt, lock, _lock_impulse, fb = _step(s, P, torque, brake)
+        s, ln, lt, lock, _lock_impulse, fb = _step(s, P, torque, brake, ellipse)
         fallbacks += fb
         dev[D_ACC_NORMAL] += ln
         dev[D_ACC_TANGENTIAL] += lt

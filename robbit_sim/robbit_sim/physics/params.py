@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import math
 from typing import Any
 
+from .shape import parse_shape
+
 MASS_MODELS = ('total', 'body')
 BRAKE_MODELS = ('ideal', 'servo')
 
@@ -25,9 +27,11 @@ DEFAULT_SERVO_TRAVEL_TIME = 18.0 * 0.19 / 60.0
 class RobotParams:
     """Robbit's rigid-body parameters and modelling switches.
 
-    Geometry: `radius` R [m] of the disc, `eccentricity` a [m] from the disc centre to the
-    centre of mass (CoM). Inertia: `body_mass` m_S, `flywheel_mass` m_R [kg], `body_inertia`
-    I_S and `flywheel_inertia` I_R [kg·m²] about the CoM (the flywheel axis is at the CoM).
+    Geometry: `shape` 'disc' (radius `radius` R [m]) or 'ellipse:A:B' (semi-axes A along the
+    body x axis, horizontal at rest, and B along the body y axis [m]; `radius` is then unused),
+    `eccentricity` a [m] from the centre to the centre of mass (CoM), below it at rest.
+    Inertia: `body_mass` m_S, `flywheel_mass` m_R [kg], `body_inertia` I_S and
+    `flywheel_inertia` I_R [kg·m²] about the CoM (the flywheel axis is at the CoM).
     `gravity` g [m/s²], `friction` μ (Coulomb, dimensionless), `gear_ratio` (motor turns per
     flywheel turn; physics itself works on the flywheel side, the ratio is kept here for the
     device models), `dt` [s] the physics step.
@@ -52,6 +56,7 @@ class RobotParams:
     brake_model: str = 'ideal'
     servo_travel_time: float = DEFAULT_SERVO_TRAVEL_TIME
     brake_pins: int = 3
+    shape: str = 'disc'
 
     def __post_init__(self) -> None:
         problems = []
@@ -67,9 +72,10 @@ class RobotParams:
         if problems:
             raise ValueError('invalid RobotParams: ' + '; '.join(problems))
 
-        R, a = self.radius, self.eccentricity
-        if not R > a > 0.0:
-            problems.append(f'need radius > eccentricity > 0, got radius={R}, eccentricity={a}')
+        try:
+            self.foot()
+        except ValueError as exc:
+            problems.append(str(exc))
         for name in ('body_mass', 'flywheel_mass', 'body_inertia', 'flywheel_inertia'):
             if not getattr(self, name) > 0.0:
                 problems.append(f'{name} must be > 0, got {getattr(self, name)}')
@@ -110,8 +116,12 @@ class RobotParams:
 
     @property
     def rest_height(self) -> float:
-        """CoM height at the rest posture φ = 0 [m]: R − a."""
-        return self.radius - self.eccentricity
+        """CoM height at the rest posture φ = 0 [m]: R − a (disc), B − a (ellipse)."""
+        return self.foot().rest_height()
+
+    def foot(self):
+        """The foot shape (shape.OffCentredDisc or shape.Ellipse); ValueError if invalid."""
+        return parse_shape(self.shape, self.radius, self.eccentricity)
 
     # -- construction from ROS parameters / YAML ----------------------------------------------
 

@@ -29,7 +29,8 @@ Backends: 'numba' (default) steps with the compiled kernels of `compiled.py` (th
 arithmetic, one robot at a time inside compiled code); 'numpy' is this module's array code,
 kept as the reference the compiled path is tested against. `run(steps, torque, brake)` runs
 many steps in one compiled call (the fast path of benches and one-robot runs); `step` costs
-one kernel call per step. A foot shape other than OffCentredDisc steps with numpy.
+one kernel call per step. The foot is params.foot() (disc or ellipse, both compiled) unless a
+`shape` is passed; a shape other than OffCentredDisc and Ellipse steps with numpy.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ import numpy as np
 
 from .contact import solve_contact
 from .params import RobotParams
-from .shape import OffCentredDisc
+from .shape import Ellipse, OffCentredDisc
 
 BACKENDS = ('numba', 'numpy')
 _N_ROWS = 12  # compiled.N_ROWS, without importing numba for the numpy backend
@@ -83,9 +84,7 @@ class Simulator:
             raise ValueError(f'n must be a positive integer, got {n!r}')
         self.params = params
         self.n = int(n)
-        self.shape = (
-            shape if shape is not None else OffCentredDisc(params.radius, params.eccentricity)
-        )
+        self.shape = shape if shape is not None else params.foot()
         p = params
         self._h = p.dt
         self._m = p.mass
@@ -108,7 +107,7 @@ class Simulator:
         self._state = np.zeros((_N_ROWS, self.n))
         self._q = self._state[0:4]
         self._u = self._state[4:8]
-        if backend == 'numba' and not isinstance(self.shape, OffCentredDisc):
+        if backend == 'numba' and not isinstance(self.shape, OffCentredDisc | Ellipse):
             backend = 'numpy'
         self.backend = backend
         self._kernels = None
@@ -138,7 +137,7 @@ class Simulator:
     # -- state ---------------------------------------------------------------------------------
 
     def reset(self) -> None:
-        """Back to rest: φ = 0, y = R − a, x = 0, all velocities 0, brake open, t = 0."""
+        """Back to rest: φ = 0, y = rest height (R − a; B − a), x = 0, still, brake open, t = 0."""
         self._state[:] = 0.0
         self._q[1] = self._y_rest
         self._prev_brake[:] = False
