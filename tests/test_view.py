@@ -10,18 +10,29 @@ brake events after the change carry it.
 
 import asyncio
 import math
+from pathlib import Path
 import socket
 import subprocess
 import time
 
 from foxglove_client import FoxgloveClient
 import pytest
+import yaml
 
 from robbit_common.testing import resolve_executable
 
 pytestmark = pytest.mark.ros
 
 NEW_TORQUE = 0.18  # [N*m]; robbit.yaml has 0.16
+CONFIG = Path(__file__).resolve().parents[1] / 'robbit_bringup' / 'config' / 'robbit.yaml'
+
+
+def flywheel_torque(torque: float) -> float:
+    """brake_trigger's `torque` as a BrakeEvent carries it: on the flywheel side."""
+    trigger = yaml.safe_load(CONFIG.read_text())['/robbit/brake_trigger']['ros__parameters']
+    if trigger['torque_reference'] == 'motor':
+        return torque * trigger['gear_ratio']
+    return torque
 
 
 def free_port() -> int:
@@ -162,4 +173,5 @@ def test_stack_view_serves_scene_plots_time_and_parameters(tmp_path):
         if t > set_sim_time + 0.5
     ]
     assert late, 'no brake after the torque change'
-    assert all(math.isclose(torque, NEW_TORQUE) for _, torque in late), late
+    expected = flywheel_torque(NEW_TORQUE)
+    assert all(math.isclose(torque, expected) for _, torque in late), (expected, late)
