@@ -17,7 +17,7 @@ ACTIVATE := source $(WS)/activate.sh
 DEMO_SECONDS ?= 20
 PYTEST_ARGS ?=
 
-.PHONY: help setup system-deps demo test lint format bench lock clean distclean
+.PHONY: help setup system-deps demo test lint format bench faults lock clean distclean
 
 help:
 	@echo "make demo    set up if needed, run the simulated robot for $(DEMO_SECONDS) s, record and analyse it"
@@ -25,6 +25,7 @@ help:
 	@echo "make setup   create .venv (ROS 2 Jazzy wheels, pinned) and build $(WS) with colcon"
 	@echo "make system-deps  apt-get the firmware toolchain (arduino-builder, simavr) if missing, as root"
 	@echo "make bench   print the benchmark figures"
+	@echo "make faults  inject every fault class into the real stack, print the fault table"
 	@echo "make format  ruff format + ruff check --fix"
 	@echo "make lock    re-pin requirements.lock from requirements.in"
 	@echo "make clean   remove build outputs ($(WS)/build install log); distclean also .venv"
@@ -69,6 +70,11 @@ bench: setup
 	# Its own ROS domain (101..200; test runs claim 1..100), so nothing else on the host interferes.
 	export ROS_DOMAIN_ID=$$(( 101 + RANDOM % 100 ))
 	for b in bench/bench_*.py; do echo "=== $$b"; python "$$b"; done
+
+# Issue 13's fault classes against the real stack (bench/faults.py): the table of what survived.
+faults: setup
+	@$(ACTIVATE)
+	python bench/faults.py
 
 lock:
 	@rm -rf .venv-lock && $(PYTHON) -m venv .venv-lock

@@ -74,6 +74,7 @@ CSV_FIELDS = (
     'stride_cv',
     'window_start',
     'window_end',
+    'resets',
     'source',
     'salvaged',
     'salvage_bytes_lost',
@@ -278,6 +279,14 @@ def summary_line(entry: dict) -> str:
         f'period {f("period", "{:.3f}")} s, {entry["gait"]}, {entry["hops"]} hops in '
         f'{f("window", "{:.1f}")} s [{entry["source"]}]'
     )
+    if entry.get('resets'):
+        parts = ', '.join(
+            f'{s["start"]:.1f}-{s["end"]:.1f} s: {s["distance"]:.3f} m' for s in entry['segments']
+        )
+        line += (
+            f'; split at {entry["resets"]} ~/reset(s) into {len(entry["segments"])} segments '
+            f'({parts}), distance = travel within them'
+        )
     if entry.get('salvaged'):
         line += f' (salvaged: {describe_salvage(entry["salvage"])})'
     return line

@@ -18,6 +18,11 @@ Definitions (docs/analysis.md):
 - gait, from the last ``GAIT_STRIDES`` strides of the window: 'period-1' when every stride is
   within 2 % of their mean, 'period-2' when the even and the odd strides each are (and period-1
   fails), 'irregular' otherwise, 'none' with fewer than 3 strides;
+- resets: the sim's ``~/reset`` puts the robot back at rest at its start pose; x then jumps by
+  more than the robot can roll (> RESET_JUMP and > RESET_SPEED · Δt between two samples). The
+  run is split there into segments: the window's Δx is the sum of the travel within segments
+  (never across a jump), strides spanning a reset are left out, and each segment's distance is
+  reported (``resets``, ``segments``);
 - first_brake_time: first brake − run start (first trajectory sample);
 - transient: the steady tail is the longest run of final strides that matches the gait pattern
   (2 %); transient_length = its first brake's time − run start, transient_hops = brakes before;
@@ -31,6 +36,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import asdict, dataclass, field
+import itertools
 import math
 
 import numpy as np
@@ -45,6 +51,8 @@ DEFAULT_WINDOW = 10.0  # [s]
 GAIT_TOLERANCE = 0.02  # relative stride tolerance of the gait classes
 GAIT_STRIDES = 8  # strides looked at for the gait class
 CONTACT_GAP = 1e-3  # [m] mocap gap above which the disc counts as in flight
+RESET_JUMP = 0.05  # [m] a jump of x between two samples beyond this (and RESET_SPEED)...
+RESET_SPEED = 2.0  # [m/s] ...is a ~/reset, not travel (the robot rolls < 1 m/s)
 
 
 @dataclass(frozen=True)
@@ -122,6 +130,9 @@ class GaitFigures:
     cube_impulse_per_distance: float = math.nan  # eq 21, ε = 0
     cube_impulse_per_distance_087: float = math.nan  # eq 21, ε = 0.87
     source: str = ''  # 'mocap' or 'sim' (which trajectory)
+    resets: int = 0  # ~/reset jumps found in the run (up to the window end)
+    # one {start, end [s], distance [m]} per part of the run between resets
+    segments: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -170,6 +181,35 @@ def steady_tail(strides, gait: str, tolerance: float = GAIT_TOLERANCE) -> int:
     return first
 
 
+def is_reset_jump(dx, dt):
+    """True where a step dx [m] of x over dt [s] is a ~/reset, not travel (arrays or floats)."""
+    return np.abs(dx) > np.maximum(RESET_JUMP, RESET_SPEED * np.abs(dt))
+
+
+def travelled(t, x) -> tuple[np.ndarray, np.ndarray]:
+    """(x with every reset jump taken out, the indices i where sample i starts a segment)."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if len(x) < 2:
+        return x, np.zeros(0, dtype=int)
+    steps = np.diff(x)
+    jumps = np.flatnonzero(is_reset_jump(steps, np.diff(t)))
+    if not len(jumps):
+        return x, jumps
+    steps[jumps] = 0.0
+    return np.concatenate(([x[0]], x[0] + np.cumsum(steps))), jumps + 1
+
+
+def segments_of(t, x, starts) -> list[dict]:
+    """Start, end [s] and distance [m] of each part of a run between resets."""
+    bounds = [0, *(int(i) for i in starts), len(t)]
+    return [
+        {'start': float(t[a]), 'end': float(t[b - 1]), 'distance': float(x[b - 1] - x[a])}
+        for a, b in itertools.pairwise(bounds)
+        if b > a
+    ]
+
+
 def _interp(t, values, at):
     return float(np.interp(at, t, values))
 
@@ -215,6 +255,10 @@ def compute_gait_figures(
     w_start = max(float(t[0]), end - window)
     covered = end - w_start
     figures.window, figures.window_start, figures.window_end = covered, w_start, end
+    travel, starts = travelled(t, x)
+    figures.resets = len(starts)
+    figures.segments = segments_of(t, x, starts) if len(starts) else []
+    x = travel  # Δx below is the travel within segments, never a reset's jump
     figures.total_hops = len(brake_t)
     if len(brake_t):
         figures.first_brake_time = float(brake_t[0] - start)
@@ -230,6 +274,10 @@ def compute_gait_figures(
     figures.hop_frequency = figures.hops / covered
 
     window_strides = np.diff(brake_t[in_window])
+    if len(starts):  # a stride across a reset is no stride of the gait
+        reset_t = t[starts]
+        crossing = np.searchsorted(reset_t, brake_t[in_window], side='left')
+        window_strides = window_strides[np.diff(crossing) == 0]
     if len(window_strides):
         figures.period = float(np.mean(window_strides))
         figures.strides = StrideStats(

@@ -118,3 +118,23 @@ def test_cycle_segments_go_from_brake_to_brake():
     assert len(segs) == 2
     assert segs[0]['progress'][0] == 0.0 and segs[0]['progress'][-1] == pytest.approx(100.0)
     assert segs[1]['x'][0] == 0.0 and segs[1]['x'][-1] == pytest.approx(0.25)
+
+
+def test_a_reset_splits_the_run_and_the_distance_is_the_travel_within_segments():
+    """Issue 13 item 6: reset at 10.5 s (x back to 0), 0.1 m/s before, 0.13 m/s after; the
+    10 s window's distance is 0.05 + 0.13 * 9.5 m, not x(20) - x(10); the stride across the
+    reset is left out; both segments are reported."""
+    from robbit_analysis.metrics import travelled
+
+    t = np.arange(0.0, 20.0 + 1e-9, 0.004)
+    x = np.where(t < 10.5, 0.1 * t, 0.13 * (t - 10.5))
+    brakes = np.concatenate((np.arange(0.3, 10.5, 0.5), np.arange(10.9, 20.0, 0.5)))
+    fig = compute_gait_figures(t, x, brakes, np.full(len(brakes), 0.058), window=10.0)
+    assert fig.resets == 1 and len(fig.segments) == 2
+    assert fig.distance == pytest.approx(0.05 + 0.13 * 9.5, abs=2e-3)
+    assert fig.segments[0]['distance'] == pytest.approx(0.1 * 10.5, abs=2e-3)
+    assert fig.segments[1]['distance'] == pytest.approx(0.13 * 9.5, abs=2e-3)
+    assert fig.strides.max == pytest.approx(0.5) and fig.gait == 'period-1'
+    # a run without a reset is unchanged
+    smooth, starts = travelled(t, 0.1 * t)
+    assert len(starts) == 0 and np.array_equal(smooth, 0.1 * t)

@@ -183,8 +183,10 @@ def pacing_parameters(pacing: str, realtime_factor: float = 1.0) -> dict[str, di
     """
     out = {'sim_node': {'pacing': pacing, 'realtime_factor': float(realtime_factor)}}
     if pacing == 'lockstep':
-        out['brake_trigger'] = {'setpoint_heartbeat': 0.0}
-        out['motor_driver'] = {'command_heartbeat': 0.0}
+        # ... and turns the wall-time watchdogs off: a lockstep clock waits for the slowest
+        # node by design, so a pause in wall time is no fault there.
+        out['brake_trigger'] = {'setpoint_heartbeat': 0.0, 'encoder_wall_timeout': 0.0}
+        out['motor_driver'] = {'command_heartbeat': 0.0, 'watchdog_wall_timeout': 0.0}
     return out
 
 

@@ -14,9 +14,11 @@ import re
 
 _COUNTS = re.compile(r'\]: (published|received): (.*)$')
 _LOST = re.compile(r'\]: lost (\d+) messages')
+_WROTE = re.compile(r'\]: wrote \d+ messages to .*?: (.*)$')
 TRIP_PATTERNS = {
     'watchdog': re.compile(r'\[ERROR\].*watchdog: no torque setpoint'),
     'stale_encoder': re.compile(r'\[ERROR\].*encoder stale'),
+    'wall_watchdog': re.compile(r'\[ERROR\].*wall-time watchdog'),
 }
 
 
@@ -38,6 +40,7 @@ class NodeHealth:
     received: dict[str, int] = field(default_factory=dict)
     trips: dict[str, int] = field(default_factory=lambda: dict.fromkeys(TRIP_PATTERNS, 0))
     lost: int | None = None  # recorder only
+    wrote: dict[str, int] | None = None  # recorder only: messages per topic in the bag
 
     def feed(self, line: str) -> None:
         match = _COUNTS.search(line)
@@ -52,6 +55,10 @@ class NodeHealth:
         match = _LOST.search(line)
         if match:
             self.lost = int(match.group(1))
+            return
+        match = _WROTE.search(line)
+        if match:
+            self.wrote = parse_counts(match.group(1))
 
 
 def run_health(nodes: dict[str, NodeHealth], namespace: str = '/robbit') -> dict:
@@ -75,8 +82,36 @@ def run_health(nodes: dict[str, NodeHealth], namespace: str = '/robbit') -> dict
         'controller_sample_ratio': reached,
         'watchdog_trips': sum(h.trips['watchdog'] for h in nodes.values()),
         'stale_encoder_trips': sum(h.trips['stale_encoder'] for h in nodes.values()),
+        'wall_watchdog_trips': sum(h.trips['wall_watchdog'] for h in nodes.values()),
         'recorder_lost': None if recorder is None else recorder.lost,
+        'unrecorded': unrecorded(nodes, namespace),
     }
+
+
+def unrecorded(nodes: dict[str, NodeHealth], namespace: str = '/robbit') -> int | None:
+    """Messages the nodes said they published on recorded topics that the bag lacks: what
+    the publishers' sequence numbers cannot show (the last messages of a best-effort stream).
+    Over the nodes that logged their counts (a killed one does not); None without the
+    recorder's own count."""
+    recorder = nodes.get('recorder')
+    if recorder is None or recorder.wrote is None:
+        return None
+    published: dict[str, int] = {}
+    for name, health in nodes.items():
+        if name == 'recorder':
+            continue
+        if not health.published:
+            continue  # a node that did not say (killed): its topics are unknown
+        for topic, count in health.published.items():
+            published[topic] = published.get(topic, 0) + count
+    from robbit_bringup.graph import RECORDED_TOPICS
+
+    recorded = {t if t.startswith('/') else f'{namespace}/{t}' for t in RECORDED_TOPICS}
+    return sum(
+        max(0, count - recorder.wrote.get(topic, 0))
+        for topic, count in published.items()
+        if topic in recorded
+    )
 
 
 def format_health(health: dict) -> str:
@@ -88,6 +123,10 @@ def format_health(health: dict) -> str:
         )
     parts.append(f'watchdog trips {health["watchdog_trips"]}')
     parts.append(f'encoder-timeout trips {health["stale_encoder_trips"]}')
+    if health.get('wall_watchdog_trips'):
+        parts.append(f'wall-time watchdog trips {health["wall_watchdog_trips"]}')
     if health['recorder_lost'] is not None:
         parts.append(f'recorder lost {health["recorder_lost"]} messages')
+    if health.get('unrecorded'):
+        parts.append(f'{health["unrecorded"]} published messages not in the bag')
     return '  health: ' + ', '.join(parts)

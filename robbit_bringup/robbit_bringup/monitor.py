@@ -37,6 +37,11 @@ class Monitor:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.sim_time = None
+        from robbit_analysis.metrics import is_reset_jump
+
+        self._is_reset_jump = is_reset_jump
+        self._segment_start = None
+        self.segments: list[tuple] = []  # (first, last) state of each segment ended by a reset
         self.first_state = None
         self.last_state = None
         self.events = []
@@ -84,9 +89,33 @@ class Monitor:
         self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
 
     def _on_state(self, msg):
+        last = self.last_state
         if self.first_state is None:
-            self.first_state = msg
+            self.first_state = self._segment_start = msg
+        elif self._is_reset(last, msg):
+            self.segments.append((self._segment_start, last))
+            self._segment_start = msg
         self.last_state = msg
+
+    def _is_reset(self, last, msg) -> bool:
+        """sim ~/reset between two polled states: back at the start pose at rest (exactly:
+        the sim's reset state), or x jumped farther than the robot rolls."""
+        first = self.first_state
+        at_start = (
+            msg.x == first.x
+            and msg.x_dot == 0.0
+            and msg.phi_dot == 0.0
+            and msg.flywheel_velocity == 0.0
+            and last.x != msg.x
+        )
+        dt = _seconds(msg.header.stamp) - _seconds(last.header.stamp)
+        return at_start or bool(self._is_reset_jump(msg.x - last.x, dt))
+
+    def run_segments(self) -> list[tuple]:
+        """(first, last) polled state of each part of the run between resets."""
+        if self.first_state is None:
+            return []
+        return [*self.segments, (self._segment_start, self.last_state)]
 
     def spin_once(self, timeout=0.05):
         """Wait `timeout` s, then handle what is ready (the latest sample of each stream)."""
@@ -119,6 +148,25 @@ class Monitor:
             *self._probes,
         }
 
+    def other_graph(self) -> list[str]:
+        """What in this ROS domain belongs to another Robbit graph: /clock publishers, nodes
+        in our namespace other than this one (empty when the domain is ours alone)."""
+        found = []
+        clocks = self.node.count_publishers('/clock')
+        if clocks:
+            found.append(f'/clock published by {clocks} node(s)')
+        names = sorted(
+            f'{ns.rstrip("/")}/{name}'
+            for name, ns in self.node.get_node_names_and_namespaces()
+            if ns == graph.NAMESPACE and name != self.node.get_name()
+        )
+        if names:
+            shown = ', '.join(names[:4]) + (
+                f' and {len(names) - 4} more' if len(names) > 4 else ''
+            )
+            found.append(f'nodes {shown}')
+        return found
+
     def call_trigger(self, service: str, timeout: float = 2.0) -> bool | None:
         """Call a std_srvs/Trigger service if it exists; None when there is no such service."""
         from std_srvs.srv import Trigger
@@ -141,11 +189,15 @@ class Monitor:
         self._rclpy.try_shutdown(context=self.context)
 
 
+def _seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 def summarize(monitor: Monitor, sim_seconds: float, wall_seconds: float) -> dict:
     events = sorted(monitor.events, key=lambda e: e.hop)
-    distance = 0.0
-    if monitor.first_state is not None and monitor.last_state is not None:
-        distance = monitor.last_state.x - monitor.first_state.x
+    # travel within each segment between ~/resets, never across a reset's jump back to the start
+    segments = [b.x - a.x for a, b in monitor.run_segments()]
+    distance = sum(segments)
     impulses = [e.impulse for e in events]
     return {
         'sim_time': sim_seconds,
@@ -153,6 +205,7 @@ def summarize(monitor: Monitor, sim_seconds: float, wall_seconds: float) -> dict
         'realtime_factor': sim_seconds / wall_seconds if wall_seconds > 0 else math.nan,
         'hops': len(events),
         'distance': distance,
+        'segment_distances': segments,
         'average_speed': distance / sim_seconds if sim_seconds > 0 else math.nan,
         'mean_impulse_per_hop': sum(impulses) / len(impulses) if impulses else math.nan,
         'first_brake_time': (
@@ -170,6 +223,13 @@ def format_summary(summary: dict) -> str:
         f'  hops {summary["hops"]}, distance {summary["distance"]:.3f} m, '
         f'average speed {summary["average_speed"]:.3f} m/s, '
         f'mean dzeta per hop {summary["mean_impulse_per_hop"]:.4f} N*m*s'
+    ) + (
+        f'\n  split at {len(summary["segment_distances"]) - 1} ~/reset(s): distance = travel '
+        'within the segments ('
+        + ', '.join(f'{d:.3f}' for d in summary['segment_distances'])
+        + ' m), not last x - first x'
+        if len(summary.get('segment_distances', ())) > 1
+        else ''
     )
 
 

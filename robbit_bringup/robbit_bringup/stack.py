@@ -16,8 +16,10 @@ robbit_bringup.monitor.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 import pathlib
 import signal
 import sys
@@ -212,11 +214,17 @@ def _start_graph(args, nodes, commands, log_dir, monitor, children, stop_request
     start_sim(monitor, children, stop_requested)
 
 
+DOMAIN_LISTEN = 1.0  # s of wall time the stack listens for another graph before it starts
+GRAPH_CHECK_PERIOD = 0.5  # s of wall time between two looks for a second /clock during a run
+GRAPH_FAULT: list[str] = []  # why the run stopped early (a second graph), if it did
+
+
 def _run_for(duration, monitor, children, stop_requested, died):
     """Spin until `duration` s of sim time, a stop or a dead child; the summary (None if the
     clock never moved) and the sim time the run started at."""
     wall_start, sim_start = None, None
     next_report = 5.0
+    next_graph_check = time.monotonic() + GRAPH_CHECK_PERIOD
     while not stop_requested.is_set():
         monitor.spin_once()
         for child in children:
@@ -224,6 +232,17 @@ def _run_for(duration, monitor, children, stop_requested, died):
                 died.append((child.name, child.proc.returncode))
         if died:
             break
+        if time.monotonic() > next_graph_check:
+            next_graph_check = time.monotonic() + GRAPH_CHECK_PERIOD
+            clocks = monitor.node.count_publishers('/clock')
+            if clocks > 1:
+                GRAPH_FAULT.append(
+                    f'{clocks} /clock publishers in ROS_DOMAIN_ID {_domain()}: another graph '
+                    'joined this domain and its clock mixes with ours; the run stops here '
+                    '(the bag holds everything up to now)'
+                )
+                print(f'stack: ERROR: {GRAPH_FAULT[-1]}', flush=True)
+                break
         if monitor.sim_time is None:
             continue
         if sim_start is None:
@@ -247,6 +266,10 @@ def _run_for(duration, monitor, children, stop_requested, died):
 def _print_summary(args, summary, children, bag, log_dir) -> None:
     summary.update({'bag': str(bag) if bag else None, 'logs': str(log_dir)})
     summary['health'] = run_health({c.name: c.health for c in children}, graph.NAMESPACE)
+    # what each node said it published: a bag can be checked against it (fault suite)
+    summary['published'] = {c.name: c.health.published for c in children}
+    if GRAPH_FAULT:
+        summary['fault'] = GRAPH_FAULT[-1]
     print(format_summary(summary))
     print(format_health(summary['health']))
     if bag:
@@ -258,7 +281,21 @@ def _print_summary(args, summary, children, bag, log_dir) -> None:
 def run(args) -> int:
     nodes, commands, bag, log_dir = _plan(args)
     stop_requested = _stop_on_signals()
-    monitor = Monitor()
+    GRAPH_FAULT.clear()
+    domain_lock = None  # held for the run (the kernel drops it if we are killed)
+    try:
+        domain_lock = _lock_domain()
+        monitor = Monitor()
+        try:
+            _refuse_shared_domain(monitor, stop_requested)
+        except StackError:
+            monitor.close()
+            raise
+    except StackError:
+        _remove_if_empty(log_dir)
+        if domain_lock is not None:
+            domain_lock.close()
+        raise
     if args.hardware == 'emulated':
         probe_serial_links(monitor)
     children: list[Child] = []
@@ -275,12 +312,86 @@ def run(args) -> int:
     finally:
         codes = stop_in_order(children, died)
         monitor.close()
+        if domain_lock is not None:
+            domain_lock.close()
         if bag is not None and sim_start is None and not bag_existed:
             _discard_unstarted_bag(bag)
     failed = report_exits(children, died, codes, log_dir)
     if summary is not None:
         _print_summary(args, summary, children, bag, log_dir)
-    return 1 if (died or failed or summary is None) else 0
+    if GRAPH_FAULT:
+        print(f'stack: stopped early: {GRAPH_FAULT[-1]}')
+    return 1 if (died or failed or summary is None or GRAPH_FAULT) else 0
+
+
+def _domain() -> str:
+    return os.environ.get('ROS_DOMAIN_ID', '0')
+
+
+def _way_out(found: str) -> str:
+    domain = _domain()
+    free = (int(domain) + 1) % 233 if domain.isdigit() else 1  # Fast DDS takes 0..232
+    again = ' '.join(['robbit-stack', *sys.argv[1:]])
+    return (
+        f'ROS_DOMAIN_ID {domain} already has a Robbit graph ({found}): a second one would mix '
+        f'both runs. Stop it, or run in a free domain: ROS_DOMAIN_ID={free} {again}'
+    )
+
+
+def _lock_domain():
+    """One stack per ROS domain on this host: an exclusive lock file per domain id.
+
+    Certain and instant where DDS discovery is neither (a participant can take a few seconds
+    to show up on a loaded host); discovery stays on this host by default, so this is the
+    common case. Other graphs (nodes run by hand, a bag played with --clock) are found by
+    _refuse_shared_domain. A host where the file cannot be made skips this check."""
+    import fcntl
+
+    path = pathlib.Path(tempfile_dir(), f'robbit-stack-domain-{_domain()}.lock')
+    try:
+        handle = open(path, 'a+')  # noqa: SIM115 - held for the life of the process
+    except OSError:
+        return None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.seek(0)
+        owner = handle.read().strip() or 'another process'
+        handle.close()
+        raise StackError(_way_out(f'robbit-stack {owner} runs in it')) from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f'pid {os.getpid()}')
+    handle.flush()
+    return handle
+
+
+def tempfile_dir() -> str:
+    import tempfile
+
+    return tempfile.gettempdir()
+
+
+def _refuse_shared_domain(monitor, stop_requested) -> None:
+    """Listen DOMAIN_LISTEN s for another graph in our ROS domain; StackError if there is one.
+
+    Two graphs in one domain mix their /clock and topics: both runs are wrecked (issue 13).
+    Nothing of ours has joined yet, so refusing here leaves the other run untouched.
+    """
+    end = time.monotonic() + DOMAIN_LISTEN
+    while time.monotonic() < end and not stop_requested.is_set():
+        monitor.spin_once(0.1)
+        found = monitor.other_graph()
+        if found:
+            raise StackError(
+                _way_out('; '.join(found))
+                + ' (a node killed just now stays in the graph for up to ~20 s)'
+            )
+
+
+def _remove_if_empty(directory: pathlib.Path) -> None:
+    with contextlib.suppress(OSError):
+        directory.rmdir()
 
 
 def _discard_unstarted_bag(bag: pathlib.Path) -> None:

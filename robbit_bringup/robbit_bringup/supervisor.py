@@ -9,6 +9,7 @@ import pathlib
 import signal
 import subprocess
 import threading
+import time
 
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
@@ -97,6 +98,7 @@ class Child:
         scheduling = ''
         if priority and spec.name in graph.CONTROL_PATH:
             scheduling = _raise_priority(self.proc.pid, spec.name)
+        self.stepping_done = threading.Event()  # the sim logged its final line
         self.problems = 0  # warning/error/fatal lines seen in the output
         self.health = NodeHealth()  # counts and trips its log reports
         self._thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
@@ -114,6 +116,8 @@ class Child:
                 log.flush()
                 text = line.decode(errors='replace').rstrip()
                 self.health.feed(text)
+                if ': final: sim time' in text:
+                    self.stepping_done.set()
                 problem = '[WARN]' in text or '[ERROR]' in text or '[FATAL]' in text
                 if problem:
                     self.problems += 1
@@ -129,9 +133,13 @@ class Child:
     def running(self) -> bool:
         return self.proc.poll() is None
 
-    def stop(self) -> int:
+    def interrupt(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)  # again after interrupt(): harmless
             try:
                 self.proc.wait(STOP_TIMEOUT)
             except subprocess.TimeoutExpired:
@@ -155,10 +163,23 @@ def stop_in_order(children: list[Child], died: list[tuple[str, int]]) -> dict[st
         ),
     )
     codes = {}
+    # The sim first, until it has stopped stepping (its final line; lockstep still needs the
+    # drivers' answers until then), then the graph's nodes all together: one after the other,
+    # the last would sit on the stopped clock and its wall-time watchdog would trip.
+    was_running = {child.name: child.running() for child in order}
     for child in order:
-        was_running = child.running()
+        if child.name == 'sim_node' and child.running():
+            child.interrupt()
+            end = time.monotonic() + STOP_TIMEOUT
+            while child.running() and not child.stepping_done.wait(0.02):
+                if time.monotonic() > end:
+                    break
+    for child in order:
+        if child.name != 'recorder' and not child.spec.executable.endswith('_emulator'):
+            child.interrupt()
+    for child in order:
         codes[child.name] = child.stop()
-        if not was_running and child.name not in dict(died):
+        if not was_running[child.name] and child.name not in dict(died):
             died.append((child.name, codes[child.name]))
     return codes
 

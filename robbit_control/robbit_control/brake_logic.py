@@ -41,6 +41,7 @@ class BrakeLogic:
         self.brake = False  # last brake level sent
         self.last_sample: float | None = None  # node-clock time of the last sample [s]
         self.stale = False
+        self.stale_clock: float | None = None  # node-clock time of a wall-time stale stop [s]
 
     def _change(self, level: bool) -> bool | None:
         if level == self.brake:
@@ -50,6 +51,9 @@ class BrakeLogic:
 
     def on_sample(self, now: float, t: float, velocity: float) -> SampleStep:
         """A sample stamped ``t`` [s] with the relative speed [rad/s], arriving at ``now``."""
+        if self.stale and now == self.stale_clock:
+            # stale by the wall-time check and the clock has not moved since: still stale
+            return SampleStep(False, None, 0.0, None)
         self.last_sample = now
         restarted = self.stale
         if self.stale:
@@ -67,6 +71,15 @@ class BrakeLogic:
         newly_stale = not self.stale
         self.stale = True
         return StaleStep(newly_stale, now - self.last_sample, self._change(safe_brake))
+
+    def go_stale(self, now: float, safe_brake: bool) -> StaleStep:
+        """The wall-time check found no new sample (the clock stopped): stale at ``now``
+        until a sample comes on a clock that has moved."""
+        newly_stale = not self.stale
+        self.stale = True
+        self.stale_clock = now
+        elapsed = 0.0 if self.last_sample is None else now - self.last_sample
+        return StaleStep(newly_stale, elapsed, self._change(safe_brake))
 
     def set_enabled(self, enabled: bool) -> tuple[bool, bool | None]:
         """(changed, brake level to send); enabling restarts with a fresh stance, disabling

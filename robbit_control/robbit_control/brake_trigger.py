@@ -15,15 +15,20 @@ The setpoint goes out when it changes and otherwise every ``setpoint_heartbeat``
 (:mod:`robbit_common.heartbeat`), so motor_driver's watchdog sees a live stream at a fraction of
 the encoder rate; ``setpoint_heartbeat: 0`` answers every sample (lockstep pacing needs that).
 
-Safety: when no encoder sample came for ``encoder_timeout`` (sim time), the torque goes to
-zero and the brake to ``stale_brake`` (default release: with no speed reading a lock would
-throw an unknown impulse) until samples return; the cycle then restarts with a fresh stance.
+Safety: when no encoder sample came for ``encoder_timeout`` (sim time), or the sim time of the
+last sample has not moved for ``encoder_wall_timeout`` of wall time (the clock stopped), the
+torque goes to zero and the brake to ``stale_brake`` (default release: with no speed reading a
+lock would throw an unknown impulse) until samples return; the cycle then restarts with a fresh
+stance (discharging first when the flywheel is already past the trigger speed: msi.py).
 ``~/enable`` (std_srvs/SetBool) stops and restarts the cycle.
 """
 
 from __future__ import annotations
 
+import time
+
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -38,7 +43,7 @@ from robbit_common.polled import SAMPLE_READER_QOS
 from robbit_common.published import CountedPublishers
 from robbit_common.qos import contract_qos
 from robbit_control.brake_logic import BrakeLogic
-from robbit_control.driver_main import run_driver, safe_steps
+from robbit_control.driver_main import run_driver, safe_steps, stamp_after
 from robbit_control.links import (
     PULSE_MAX_US,
     PULSE_MIN_US,
@@ -48,7 +53,7 @@ from robbit_control.links import (
     unused_parameters,
 )
 from robbit_control.lock_prediction import TRIGGERS, CompensationParams, make_cycle
-from robbit_control.motor import TORQUE_REFERENCES, flywheel_torque
+from robbit_control.motor import TORQUE_REFERENCES, StallWatch, flywheel_torque
 from robbit_control.msi import MsiParams, impulse_gain
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
@@ -120,6 +125,11 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self.create_service(SetBool, '~/enable', self._on_enable)
         # Staleness in sim time: a node-clock timer (DDS deadlines count wall time).
         self.create_timer(max(0.001, value('encoder_timeout').value / 4.0), self._check_encoder)
+        # ... and in wall time, which still runs when the clock stops (10 Hz, no per-sample work)
+        self._wall_watch = StallWatch(value('encoder_wall_timeout').value)
+        self.create_timer(
+            0.1, self._check_encoder_wall, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.add_post_set_parameters_callback(self._apply_parameters)
         p = self.logic.cycle.params
         self.get_logger().info(
@@ -297,6 +307,15 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         )
         declare(
             self,
+            'encoder_wall_timeout',
+            0.5,
+            'the same in wall time: the sim time of the last sample has not moved for this long '
+            '(the clock or the samples stopped) [s, wall time]; 0: off (lockstep)',
+            low=0.0,
+            high=60.0,
+        )
+        declare(
+            self,
             'stale_brake',
             'release',
             'brake state while the encoder is stale',
@@ -382,6 +401,8 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             'inertia_flywheel',
         }:
             self.logic.cycle.compensation = self._compensation()
+        if 'encoder_wall_timeout' in names:
+            self._wall_watch.timeout = self.get_parameter('encoder_wall_timeout').value
         if 'setpoint_heartbeat' in names:
             self._setpoint_due.heartbeat = self.get_parameter('setpoint_heartbeat').value
         if names & {'servo_engage_us', 'servo_release_us'}:
@@ -455,11 +476,26 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         )
         if step is None:
             return
+        self._go_stale(step, f'no sample for {step.elapsed:.3f} s', stale_brake)
+
+    def _check_encoder_wall(self) -> None:
+        watch = self._wall_watch
+        if not watch.check(self.logic.last_sample, time.monotonic()):
+            return
+        stale_brake = self.get_parameter('stale_brake').value
+        now = self._now()
+        step = self.logic.go_stale(now, stale_brake == 'engage')
+        self._go_stale(
+            step,
+            f'no new sample in {watch.timeout:g} s of wall time (sim time {now:.3f} s: the '
+            'clock or the encoder stopped)',
+            stale_brake,
+        )
+
+    def _go_stale(self, step, why: str, stale_brake: str) -> None:
         stamp = self.get_clock().now().to_msg()
         if step.newly_stale:
-            self.get_logger().error(
-                f'encoder stale: no sample for {step.elapsed:.3f} s; torque 0, brake {stale_brake}'
-            )
+            self.get_logger().error(f'encoder stale: {why}; torque 0, brake {stale_brake}')
         if step.brake is not None:
             self._set_brake(step.brake, stamp)
         self._set_torque(0.0, stamp)
@@ -491,7 +527,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
 
     def stop(self) -> None:
         """Torque 0 and brake released before the node goes (each step on its own)."""
-        stamp = self.get_clock().now().to_msg()
+        stamp = stamp_after(self.get_clock().now().to_msg(), self._setpoint.header.stamp)
         safe_steps(
             self,
             lambda: self._set_torque(0.0, stamp),

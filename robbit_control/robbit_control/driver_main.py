@@ -3,12 +3,11 @@
 rclpy's own SIGINT handler would shut the context down before `finally` could still publish
 the zero-torque/zero-current command, so the drivers take the signals themselves. SIGINT and
 SIGTERM only set a flag, and the loop spins with a timeout and leaves when it is set: an
-exception raised from the handler (Python's KeyboardInterrupt) lands wherever the interpreter
-happens to be, and inside a callback dispatched by the C++ events executor it came out as
-`RuntimeError: Unable to convert call argument '0' to Python object`, exit 1, or the driver
-did not stop within 10 s (issue 13 item 4; the fix is from the faults branch). `node.stop()`
-runs on every way out, its steps each guarded, so a serial link is made safe even when the
-ROS context is already gone.
+exception raised from the handler (the KeyboardInterrupt of Python's default handler) lands
+wherever the interpreter happens to be, and inside a callback dispatched by the C++ events
+executor it came out as `RuntimeError: Unable to convert call argument '0' to Python object`
+or a "timers callback" exception, exit 1 (issue 13 item 4). `node.stop()` runs on every way
+out, its steps each guarded, so a serial link is made safe even when the ROS context is gone.
 """
 
 from __future__ import annotations
@@ -22,6 +21,18 @@ from rclpy.signals import SignalHandlerOptions
 
 from robbit_common import params
 from robbit_common.params import STARTUP_ERRORS, make_executor, startup_failed
+
+
+def stamp_after(now, last):
+    """A shutdown command's stamp: the node clock, but never before the last command's stamp
+    (+1 ns). Commands carry their sample's stamp, finer than the 100 Hz /clock, so "now" can
+    be earlier, and a bag (log time = stamp) would then show the zero before the last current
+    and the run ending with the motor on."""
+    if (now.sec, now.nanosec) > (last.sec, last.nanosec):
+        return now
+    later = type(last)()
+    later.sec, later.nanosec = divmod(last.sec * 1_000_000_000 + last.nanosec + 1, 1_000_000_000)
+    return later
 
 
 def safe_steps(node, *steps) -> None:

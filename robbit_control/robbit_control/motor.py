@@ -168,6 +168,44 @@ class Watchdog:
         return False
 
 
+class StallWatch:
+    """Trips when a watched value (a sim time) stays the same for ``timeout`` s of wall time.
+
+    The sim-time watchdogs cannot fire when the clock itself stops (sim_node killed or hung):
+    their timers never run. This check runs on a wall-clock timer and looks only at what the
+    data path already stored (the sim time of the last setpoint or sample), so it adds no work
+    per sample. Not armed until the value has moved once (a clock held at t = 0 before the sim
+    starts is not a stall); ``timeout`` 0 turns it off (lockstep, where the clock may stop).
+    """
+
+    def __init__(self, timeout: float) -> None:
+        if not (math.isfinite(timeout) and timeout >= 0.0):
+            raise ValueError(f'wall timeout must be >= 0 s, got {timeout}')
+        self.timeout = timeout
+        self._value = None
+        self._since: float | None = None  # wall time the value last changed [s]
+        self.tripped = False
+
+    def check(self, value, wall: float) -> bool:
+        """``value`` now, at wall time ``wall`` [s]; True exactly once per stall."""
+        if value != self._value:
+            armed = self._value is not None or bool(value)
+            self._value, self._since = value, wall if armed else None
+            self.tripped = False
+            return False
+        if self.timeout <= 0.0 or self._since is None or self.tripped:
+            return False
+        if wall - self._since > self.timeout:
+            self.tripped = True
+            return True
+        return False
+
+    @property
+    def value(self):
+        """The value last seen."""
+        return self._value
+
+
 class MotorController:
     """The driver's decisions for one motor, in sim time; no I/O.
 
@@ -215,6 +253,14 @@ class MotorController:
             self.command = CurrentCommand(0, 0.0, error=self.fault)
             return self.command
         return None
+
+    def trip(self, reason: str) -> CurrentCommand:
+        """Zero current for ``reason`` (the wall-time watchdog); a valid setpoint recovers."""
+        self.watchdog.tripped = True
+        self.enabled = False
+        self.fault = reason
+        self.command = CurrentCommand(0, 0.0, error=reason)
+        return self.command
 
     def stop(self) -> CurrentCommand:
         """Zero current (shutdown)."""

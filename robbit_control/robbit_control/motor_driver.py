@@ -14,7 +14,10 @@ setpoint (lockstep pacing: the sim waits for a command answering each sample).
 
 from __future__ import annotations
 
+import time
+
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from robbit_common.heartbeat import ChangeOrHeartbeat
@@ -27,6 +30,7 @@ from robbit_control.motor import (
     MotorController,
     MotorLimits,
     MotorModel,
+    StallWatch,
     flywheel_torque,
 )
 from robbit_control.transports import (
@@ -41,6 +45,7 @@ STATUSWORD_FAULT = 0x0008  # CiA 402 statusword bit 3
 
 
 NODE_NAME = 'motor_driver'
+WALL_CHECK_PERIOD = 0.1  # s of wall time between two checks of the wall-time watchdog
 
 
 class MotorDriver(CountedPublishers, RobbitNode):
@@ -70,12 +75,22 @@ class MotorDriver(CountedPublishers, RobbitNode):
         # Both timers run on the node clock: sim time when use_sim_time is true.
         self.create_timer(1.0 / self.get_parameter('state_rate').value, self._publish_state)
         self.create_timer(0.005, self._check_watchdog)
+        # The sim-time timer above stops with the clock: a wall-clock one beside it (10 Hz)
+        # checks that the sim time of the last setpoint still moves.
+        self._tripped_clock = None  # sim time at the last wall-time trip
+        self._clock_at_check = None  # sim time at the last wall-time check
+        self._wall_watch = StallWatch(self.get_parameter('watchdog_wall_timeout').value)
+        self.create_timer(
+            WALL_CHECK_PERIOD,
+            self._check_wall_watchdog,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(
             f'transport {self.get_parameter("transport").value}, gear {self._model().gear_ratio}, '
             f'k_T {self._model().torque_constant} N*m/A, limits '
             f'{self._limits().torque_limit} N*m / {self._limits().current_limit} A, watchdog '
-            f'{self.controller.watchdog.timeout} s'
+            f'{self.controller.watchdog.timeout} s (wall {self._wall_watch.timeout:g} s)'
         )
 
     # ------------------------------------------------------------------ parameters
@@ -157,6 +172,15 @@ class MotorDriver(CountedPublishers, RobbitNode):
         )
         declare(
             self,
+            'watchdog_wall_timeout',
+            0.5,
+            'zero current when the sim time of the last valid setpoint has not moved for this '
+            'long [s, wall time]: the clock or the setpoint stream stopped; 0: off (lockstep)',
+            low=0.0,
+            high=60.0,
+        )
+        declare(
+            self,
             'command_heartbeat',
             0.02,
             'send the motor current when it changes and at least this often [s, sim time]; '
@@ -209,6 +233,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
     def _apply_parameters(self, params) -> None:
         self.controller.limits = self._limits()
         self.controller.watchdog.timeout = self.get_parameter('watchdog_timeout').value
+        self._wall_watch.timeout = self.get_parameter('watchdog_wall_timeout').value
         self._command_due.heartbeat = self.get_parameter('command_heartbeat').value
 
     # ------------------------------------------------------------------ data path
@@ -219,6 +244,8 @@ class MotorDriver(CountedPublishers, RobbitNode):
         controller = self.controller
         was_tripped = controller.watchdog_tripped
         now = self._now()
+        if self._wall_watch.tripped and not self._clock_moved(now):
+            return  # the clock is still stopped: zero current holds
         command = controller.on_setpoint(now, msg.torque)
         # The setpoint's stamp (the encoder sample it answers) travels on: end-to-end tracing.
         stamp = msg.header.stamp
@@ -260,6 +287,37 @@ class MotorDriver(CountedPublishers, RobbitNode):
             self._command_due.offer(command.current_ma, now)
             self.transport.send(command.current_ma)
             self.get_logger().error(command.error)
+
+    def _clock_moved(self, now: float) -> bool:
+        """After a wall-time trip: has the sim clock moved since? (Then setpoints count again.)"""
+        if self._tripped_clock is None:  # the sim-time watchdog had tripped: it recovers
+            self._wall_watch.tripped = False
+            return True
+        if now == self._tripped_clock:
+            return False
+        self._wall_watch.tripped = False
+        self._tripped_clock = None
+        self.get_logger().info(f'wall-time watchdog: the sim clock moves again (t={now:.3f} s)')
+        return True
+
+    def _check_wall_watchdog(self) -> None:
+        watch = self._wall_watch
+        clock = self._now()
+        clock_stopped = clock == self._clock_at_check  # not moved in the last 0.1 s of wall time
+        self._clock_at_check = clock
+        if not watch.check(self.controller.watchdog.last_feed, time.monotonic()):
+            return
+        if self.controller.watchdog_tripped:
+            return  # the sim-time watchdog saw the setpoints stop: zero already, said already
+        self._tripped_clock = clock
+        stopped = 'the sim clock' if clock_stopped else 'the torque setpoints'
+        command = self.controller.trip(
+            f'wall-time watchdog: {stopped} stopped ({watch.timeout:g} s of wall time without a '
+            f'new setpoint, sim time {clock:.3f} s): zero current'
+        )
+        self._command_due.offer(command.current_ma, clock)
+        self.transport.send(command.current_ma)
+        self.get_logger().error(command.error)
 
     def _publish_state(self) -> None:
         controller = self.controller

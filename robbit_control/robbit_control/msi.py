@@ -17,6 +17,14 @@ no Python loop over robots.
 States per robot: CHARGING (torque T, brake released) → HOLD (torque 0, brake engaged until
 ``release_delay`` after the trigger, released afterwards) → CHARGING once ``hold_time`` has
 passed since the trigger.
+
+A fresh stance (after :meth:`MsiCycle.reset`: a stale encoder, ``~/enable``) whose first sample
+is already at or above the limit does not brake at once: the flywheel was charged past the limit
+while nobody watched, and that lock would throw an unknown, larger impulse. It is DISCHARGING
+(torque −T, brake released) until the estimate falls below the limit, then CHARGING as usual, so
+the next brake transfers dζ_lim. Zero torque would not do: a free flywheel keeps its absolute
+speed (no bearing friction in the model, little on the robot), and ω_rel = ω_R − φ̇ only swings
+with the body, so the robot could wait there for ever.
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ import numpy as np
 
 CHARGING = 0
 HOLD = 1
+DISCHARGING = 2  # a fresh stance found the flywheel past the limit: torque -T until below it
 # Time comparisons allow 1 ns: stamps are integer nanoseconds, and t - t_trigger of two
 # stamped float times can land a rounding error short of an exact 0.05 s.
 TIME_EPS = 1e-9
@@ -115,7 +124,7 @@ class MsiOutput:
     torque [N·m] to command now; brake: engage command level (True = engaged); triggered: the
     brake fired at this update; impulse: dζ estimate at the last trigger [N·m·s]; stance_time:
     torque-on to trigger of the last trigger [s]; hop: triggers since reset; dzeta: the current
-    impulse estimate [N·m·s]; phase: CHARGING (0) or HOLD (1).
+    impulse estimate [N·m·s]; phase: CHARGING (0), HOLD (1) or DISCHARGING (2).
     """
 
     torque: np.ndarray
@@ -176,10 +185,24 @@ class MsiCycle:
         self.phase = np.full(n, CHARGING, dtype=np.int8)
         self.t_charge = np.full(n, np.nan)  # torque-on time of the running stance [s]
         self.t_trigger = np.full(n, -np.inf)  # last trigger time [s]
+        self._fresh = True  # the next update checks for a flywheel already past the limit
+        self._discharging = False
         if not keep_hops or not hasattr(self, 'hop'):
             self.hop = np.zeros(n, dtype=np.int64)
         self.impulse = np.zeros(n)
         self.stance_time = np.zeros(n)
+
+    def _discharge(self, t: float, dzeta: np.ndarray) -> None:
+        """Fresh stances at or above the limit wait (DISCHARGING); below it they charge."""
+        phase = self.phase
+        if self._fresh:
+            self._fresh = False
+            past = (phase == CHARGING) & np.isnan(self.t_charge) & (dzeta >= self._limit)
+            phase[past] = DISCHARGING
+        below = (phase == DISCHARGING) & (dzeta < self._limit)
+        phase[below] = CHARGING
+        self.t_charge[below] = t  # the stance starts when the torque comes on
+        self._discharging = bool(np.any(phase == DISCHARGING))
 
     def update(self, t: float, omega_rel) -> MsiOutput:
         """Advance to time ``t`` with the sampled relative flywheel speed.
@@ -192,6 +215,8 @@ class MsiCycle:
         if dzeta.shape != (self.n,):
             dzeta = np.broadcast_to(dzeta, (self.n,))
         phase = self.phase
+        if self._fresh or self._discharging:  # only after a reset: no cost per sample
+            self._discharge(t, dzeta)
         # Torque-on time of a robot that has not started yet is its first sample.
         np.copyto(self.t_charge, t, where=np.isnan(self.t_charge))
         since = t - self.t_trigger
@@ -202,6 +227,8 @@ class MsiCycle:
         # Trigger: the first sample at or above the limit while charging.
         fired = (phase == CHARGING) & (dzeta >= self._limit)
         if fired.any():
+            fired &= np.isfinite(dzeta)  # an inf sample is no speed: never a brake (issue 13)
+        if fired.any():
             phase[fired] = HOLD
             self.t_trigger[fired] = t
             since = np.where(fired, 0.0, since)
@@ -209,8 +236,12 @@ class MsiCycle:
             self.impulse[fired] = dzeta[fired]
             self.stance_time[fired] = t - self.t_charge[fired]
         holding = phase == HOLD
+        torque = np.where(holding, 0.0, self._torque)
+        if self._discharging:
+            slowing = phase == DISCHARGING
+            torque[slowing] = -self._torque[slowing]
         return MsiOutput(
-            torque=np.where(holding, 0.0, self._torque),
+            torque=torque,
             brake=fired | (holding & (since < self._release - TIME_EPS)),
             triggered=fired,
             impulse=self.impulse.copy(),

@@ -68,7 +68,9 @@ class TopicMotorTransport:
 
     def close(self, timeout: float = 0.5) -> None:
         """Zero current, waiting (up to ``timeout`` s wall) until the subscribers acked it."""
-        self.send(0)
+        from robbit_control.driver_main import stamp_after
+
+        self.send(0, stamp_after(self._node.get_clock().now().to_msg(), self._msg.header.stamp))
         self._pub.wait_for_all_acked(Duration(seconds=timeout))
 
 

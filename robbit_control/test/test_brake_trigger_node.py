@@ -112,11 +112,13 @@ class Rig:
 
 def start(ros_processes, **params):
     # a setpoint for every sample (the lockstep contract): the rig steps sample by sample; the
-    # torques of these tests are flywheel-side
+    # torques of these tests are flywheel-side; the rig's clock waits on the test (lockstep):
+    # wall-time staleness off unless asked for
     params = {
         'use_sim_time': True,
         'setpoint_heartbeat': 0.0,
         'torque_reference': 'flywheel',
+        'encoder_wall_timeout': 0.0,
         **params,
     }
     return ros_processes('robbit_control', 'brake_trigger', NS_ARGS, params=params)

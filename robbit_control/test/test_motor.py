@@ -102,3 +102,18 @@ def test_controller_watchdog_and_nan():
     assert ctl.torque_setpoint == 0.1  # last valid setpoint is kept for motor/state
     # NaN does not feed the watchdog: 0.07 + 0.05 is the deadline.
     assert ctl.on_tick(0.121) is not None
+
+
+def test_stall_watch_trips_once_on_a_value_that_stops_moving_in_wall_time():
+    from robbit_control.motor import StallWatch
+
+    watch = StallWatch(0.5)
+    assert not watch.check(None, 0.0) and not watch.check(0.0, 0.1)  # held at t = 0: not armed
+    assert not watch.check(0.0, 5.0)
+    assert not watch.check(1.0, 5.0)  # the sim time moved: armed
+    assert not watch.check(1.0, 5.5)
+    assert watch.check(1.0, 5.51) and watch.tripped  # 0.51 s of wall time on the same value
+    assert not watch.check(1.0, 9.0)  # once
+    assert not watch.check(1.2, 9.1) and not watch.tripped  # moves again: re-armed
+    off = StallWatch(0.0)
+    assert not off.check(1.0, 0.0) and not off.check(1.0, 100.0)  # 0: off (lockstep)

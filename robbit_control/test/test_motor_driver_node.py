@@ -102,10 +102,12 @@ def start_rig(ros_processes, test_node, command_heartbeat):
         'robbit_control',
         'motor_driver',
         NS_ARGS,
+        # the rig's clock is a lockstep one (it waits on the test): wall watchdog off
         params={
             'use_sim_time': True,
             'command_heartbeat': command_heartbeat,
             'torque_reference': 'flywheel',
+            'watchdog_wall_timeout': 0.0,
         },
     )
     rig.connect()
@@ -202,3 +204,35 @@ def test_zero_current_on_shutdown(rig):
     assert rig.send(0.16) == 1248
     assert rig.proc.stop() == 0
     rig.tn.spin_until(lambda: rig.commands[-1][1] == 0, what='zero current after SIGINT')
+
+
+def test_wall_watchdog_zeroes_the_current_when_the_clock_stops(ros_processes, test_node):
+    """Issue 13 item 7: the sim-time watchdog cannot fire on a stopped clock; the wall-time one
+    zeroes the current within its timeout (+ one 0.1 s check), says why, and recovers when the
+    clock moves again."""
+    import time
+
+    rig = Rig(test_node)
+    rig.proc = ros_processes(
+        'robbit_control',
+        'motor_driver',
+        NS_ARGS,
+        params={'use_sim_time': True, 'command_heartbeat': 0.0, 'watchdog_wall_timeout': 0.3},
+    )
+    rig.connect()
+    rig.step()
+    assert rig.send(0.16) == 1248
+    stopped = time.monotonic()
+    test_node.spin_until(lambda: rig.commands[-1][1] == 0, timeout=3.0, what='zero current')
+    assert time.monotonic() - stopped >= 0.3
+    assert 'wall-time watchdog: the sim clock stopped' in rig.proc.output()
+    n = len(rig.commands)
+    msg = MotorCommand()
+    msg.header.stamp = to_time(rig.t)
+    msg.torque = 0.16
+    rig.setpoint.publish(msg)  # a setpoint on the same stopped clock: zero current holds
+    test_node.spin_for(0.3)
+    assert all(current == 0 for _, current in rig.commands[n:])
+    rig.step()
+    assert rig.send(0.16) == 1248  # the clock moved: setpoints count again
+    assert 'the sim clock moves again' in rig.proc.output()

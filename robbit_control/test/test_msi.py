@@ -4,7 +4,7 @@ the vectorised form agrees with n independent scalar cycles."""
 import numpy as np
 import pytest
 
-from robbit_control.msi import CHARGING, HOLD, MsiCycle, MsiParams, impulse_gain
+from robbit_control.msi import CHARGING, DISCHARGING, HOLD, MsiCycle, MsiParams, impulse_gain
 
 GAIN = impulse_gain(3e-3, 1.5e-3)
 DT = 1e-3
@@ -76,9 +76,10 @@ def test_zero_release_delay_still_sends_one_engage_sample():
     cycle = MsiCycle(
         MsiParams(impulse_limit=0.01, hold_time=0.0, release_delay=0.0, impulse_gain=GAIN)
     )
-    out = cycle.update(0.0, 20.0)
+    cycle.update(0.0, 0.0)
+    out = cycle.update(DT, 20.0)
     assert out.triggered[0] and out.brake[0]
-    out = cycle.update(DT, 0.0)
+    out = cycle.update(2 * DT, 0.0)
     assert not out.brake[0] and out.phase[0] == CHARGING
 
 
@@ -98,12 +99,13 @@ def test_stance_time_counts_from_torque_on_after_the_hold():
 
 def test_reset_and_parameter_swap():
     cycle = MsiCycle(MsiParams(impulse_limit=0.01, impulse_gain=GAIN))
-    cycle.update(0.0, 20.0)
+    cycle.update(0.0, 0.0)
+    cycle.update(DT, 20.0)
     assert cycle.phase[0] == HOLD
     cycle.reset(keep_hops=True)
     assert cycle.phase[0] == CHARGING and cycle.hop[0] == 1
     cycle.params = MsiParams(torque=0.3, impulse_limit=0.05, impulse_gain=GAIN)
-    out = cycle.update(1.0, 20.0)
+    out = cycle.update(1.0, 20.0)  # a fresh stance: 20 rad/s is below the new limit
     assert out.torque[0] == 0.3 and not out.triggered[0]
     cycle.reset()
     assert cycle.hop[0] == 0
@@ -139,3 +141,37 @@ def test_update_is_cheap_for_a_sweep_batch():
     cycle = MsiCycle(MsiParams(torque=np.full(900, 0.16), impulse_gain=GAIN), n=900)
     out = cycle.update(0.0, np.zeros(900))
     assert out.torque.shape == (900,) and out.brake.dtype == bool
+
+
+def test_fresh_stance_past_the_limit_discharges_instead_of_a_wild_brake():
+    """Issue 13 item 9: after a reset (stale encoder, ~/enable) with ω_rel already above the
+    trigger speed, no brake at once: torque −T until dζ < dζ_lim, then a normal stance whose
+    brake transfers dζ_lim (one sample's charge over it at most)."""
+    params = MsiParams(torque=0.16, impulse_limit=0.059, impulse_gain=GAIN)
+    cycle = MsiCycle(params)
+    speed = 2.0 * 0.059 / GAIN  # twice the trigger speed: the 0.114 N*m*s brake of the issue
+    cycle.reset(keep_hops=True)
+    t, omega, torques = 0.0, speed, []
+    for _ in range(5000):
+        out = cycle.update(t, omega)
+        assert not out.triggered[0] or out.impulse[0] < 0.059 + GAIN * 0.16 / 1.5e-3 * DT * 2
+        if out.triggered[0]:
+            break
+        torques.append((int(out.phase[0]), float(out.torque[0])))
+        assert not out.brake[0]
+        omega += out.torque[0] / 1.5e-3 * DT  # the free flywheel under the motor torque
+        t += DT
+    else:
+        raise AssertionError('never braked')
+    phases = [phase for phase, _ in torques]
+    assert phases[0] == DISCHARGING and phases[-1] == CHARGING
+    assert all(torque == -0.16 for phase, torque in torques if phase == DISCHARGING)
+    assert all(torque == 0.16 for phase, torque in torques if phase == CHARGING)
+    assert cycle.hop[0] == 1 and out.impulse[0] == pytest.approx(0.059, rel=0.01)
+
+
+def test_a_fresh_stance_below_the_limit_charges_at_once():
+    cycle = MsiCycle(MsiParams(torque=0.16, impulse_limit=0.059, impulse_gain=GAIN))
+    cycle.reset()
+    out = cycle.update(0.0, 0.5 * 0.059 / GAIN)
+    assert out.phase[0] == CHARGING and out.torque[0] == 0.16

@@ -1,0 +1,46 @@
+"""`make faults`: run every fault class of issue 13 against the real stack and print the table
+(fault class, tried, survived, messages lost). The classes are tests/robbit_faults.py (the
+fault suite tests/test_faults_graph.py asserts on the same runs); bad files and serial faults
+are the suite's own many small tries (pytest counts)."""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+import tempfile
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / 'tests'))
+
+import robbit_faults as faults
+
+SMALL_TRIES = {
+    'bad files to every reader': ['tests/test_faults_inputs.py'],
+    'serial faults (EPOS2, servo links)': [
+        'robbit_sim/test/test_emulator_epos2_link.py',
+        'robbit_sim/test/test_hil_transports.py',
+        'robbit_sim/test/test_emulator_arduino.py',
+    ],
+}
+
+
+def main() -> int:
+    faults.DOMAINS = range(101, 201)  # make bench's range: test runs claim 1..100
+    where = pathlib.Path(tempfile.mkdtemp(prefix='robbit-faults-'))
+    results = []
+    for run in (faults.kill_each_node, faults.second_graph, faults.cpu_hog, faults.bad_values):
+        found = run(where)
+        for result in found:
+            state = 'ok' if result.survived else 'FAILED'
+            print(f'{result.fault}: {result.what}: {state} {"; ".join(map(str, result.notes))}')
+        results += found
+    rows = faults.summarize(results)
+    for name, paths in SMALL_TRIES.items():
+        result = faults.pytest_class(name, paths)
+        rows.append((name, result.tried, result.passed, '-'))
+    print(faults.table(rows))
+    print(f'(bags and logs: {where})')
+    return 0 if all(tried == survived for _, tried, survived, _ in rows) else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
