@@ -49,7 +49,6 @@ import importlib.metadata
 import json
 import os
 import pathlib
-import signal
 import subprocess
 import sys
 
@@ -85,6 +84,7 @@ from robbit_common.param_spec import ParamSpec
 from robbit_common.params import STARTUP_ERRORS, RobbitNode, startup_failed
 from robbit_common.polled import PolledGroup, take_all
 from robbit_common.polled import never_dispatched as _never_dispatched
+from robbit_common.stop_flag import stop_on_signals
 
 # docs/design.md §4: every robbit topic (relative, so the namespace moves them), mocap and /clock.
 DEFAULT_TOPICS = list(contract.RECORDED_TOPICS)
@@ -593,16 +593,14 @@ def main(args=None) -> int:
         robbit_params.init('recorder', args, signal_handler_options=SignalHandlerOptions.NO)
     except STARTUP_ERRORS as error:
         startup_failed('recorder', error)
-    stop = []
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda signum, frame: stop.append(signum))
+    stop = stop_on_signals()
     node = None
     status = 0
     try:
         node = Recorder()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop and rclpy.ok():
+        while not stop.is_set() and rclpy.ok():
             # timers (discovery, flush) and services; the messages are taken in batches
             executor.spin_once(timeout_sec=node.poll_period)
             node.take_all()

@@ -23,7 +23,6 @@ import os
 import pathlib
 import signal
 import sys
-import threading
 import time
 
 from ament_index_python.packages import get_package_share_directory
@@ -46,6 +45,7 @@ from robbit_bringup.supervisor import (
     resolve_executable,
     stop_in_order,
 )
+from robbit_common.stop_flag import StopFlag
 
 
 def default_config() -> pathlib.Path:
@@ -173,13 +173,15 @@ def _plan(args):
     return nodes, commands, bag, log_dir
 
 
-def _stop_on_signals() -> threading.Event:
-    stop_requested = threading.Event()
+def _stop_on_signals() -> StopFlag:
+    stop_requested = StopFlag()
 
     def on_signal(signum, _frame):
-        if not stop_requested.is_set():
-            print(f'stack: {signal.Signals(signum).name} received, stopping the graph')
+        # the flag first: a second signal inside the print then prints nothing
+        first = not stop_requested.is_set()
         stop_requested.set()
+        if first:
+            print(f'stack: {signal.Signals(signum).name} received, stopping the graph')
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)

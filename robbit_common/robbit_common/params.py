@@ -410,21 +410,19 @@ def run_node(
     take comes out as a RuntimeError and a traceback instead), else rclpy's handlers raise
     KeyboardInterrupt.  Then ``on_exit(node)`` (a last log line), ``destroy_node`` and shutdown.
     """
-    import signal
-    import threading
-
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    stop = threading.Event()
+    from robbit_common.stop_flag import StopFlag, stop_on_signals
+
+    stop = StopFlag()
     options = {'signal_handler_options': SignalHandlerOptions.NO} if own_signals else {}
     try:
         init(name, args, **options)
     except STARTUP_ERRORS as error:
         startup_failed(name, error, code)
     if own_signals:
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, lambda signum, frame: stop.set())
+        stop_on_signals(stop)
     node = None
     try:
         try:

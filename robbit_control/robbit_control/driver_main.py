@@ -12,15 +12,13 @@ out, its steps each guarded, so a serial link is made safe even when the ROS con
 
 from __future__ import annotations
 
-import signal
-import threading
-
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
 from robbit_common import params
 from robbit_common.params import STARTUP_ERRORS, make_executor, startup_failed
+from robbit_common.stop_flag import stop_on_signals
 
 
 def stamp_after(now, last):
@@ -49,9 +47,7 @@ def run_driver(node_class, node_name: str, args=None) -> None:
         params.init(node_name, args, signal_handler_options=SignalHandlerOptions.NO)
     except STARTUP_ERRORS as exc:
         startup_failed(node_name, exc)
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop = stop_on_signals()
     node = None
     try:
         try:

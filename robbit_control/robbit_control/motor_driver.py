@@ -284,9 +284,10 @@ class MotorDriver(CountedPublishers, RobbitNode):
         now = self._now()
         command = self.controller.on_tick(now)
         if command is not None:
+            # the reason first: whoever sees the zero current can already read why
+            self.get_logger().error(command.error)
             self._command_due.offer(command.current_ma, now)
             self.transport.send(command.current_ma)
-            self.get_logger().error(command.error)
 
     def _clock_moved(self, now: float) -> bool:
         """After a wall-time trip: has the sim clock moved since? (Then setpoints count again.)"""
@@ -315,9 +316,9 @@ class MotorDriver(CountedPublishers, RobbitNode):
             f'wall-time watchdog: {stopped} stopped ({watch.timeout:g} s of wall time without a '
             f'new setpoint, sim time {clock:.3f} s): zero current'
         )
+        self.get_logger().error(command.error)
         self._command_due.offer(command.current_ma, clock)
         self.transport.send(command.current_ma)
-        self.get_logger().error(command.error)
 
     def _publish_state(self) -> None:
         controller = self.controller

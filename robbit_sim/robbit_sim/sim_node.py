@@ -39,8 +39,6 @@ no ROS API; only `SimNode` translates messages and parameters to calls on it.
 
 from __future__ import annotations
 
-import signal
-import threading
 import time
 
 from rcl_interfaces.msg import SetParametersResult
@@ -55,6 +53,7 @@ from robbit_common import params as robbit_params
 from robbit_common.params import STARTUP_ERRORS, RobbitNode, declare_all, startup_failed
 from robbit_common.polled import MessageWait, PolledGroup
 from robbit_common.published import CountedPublishers
+from robbit_common.stop_flag import StopFlag, stop_on_signals
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand, RobotState
 
 from .hardware import NS_PER_S, PeriodState, SimulatedHardware, build_hardware  # noqa: F401
@@ -517,11 +516,7 @@ class SimNode(CountedPublishers, RobbitNode):
 
 # SIGINT/SIGTERM only set this flag: an exception raised from a signal handler inside
 # rclpy's C++ take (pybind11) comes out as a RuntimeError and a traceback instead.
-_STOP = threading.Event()
-
-
-def _interrupt(signum, frame):
-    _STOP.set()
+_STOP = StopFlag()
 
 
 def main(args=None) -> None:
@@ -531,8 +526,7 @@ def main(args=None) -> None:
         robbit_params.init('sim_node', args, signal_handler_options=SignalHandlerOptions.NO)
     except STARTUP_ERRORS as error:
         startup_failed('sim_node', error, 2)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    stop_on_signals(_STOP)
     node = None
     try:
         try:
