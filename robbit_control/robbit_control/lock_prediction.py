@@ -52,6 +52,15 @@ ARM_MARGIN = 0.03
 # The steering torque makes up what the lock lacks in this fraction of the time left (1/3):
 # early, so that the last samples only trim.
 STEER_GAIN = 3.0
+# A new steering torque at most every STEER_HOLD s, and every STEER_HOLD_SHARE of the time it
+# can still act (near the lock, at every sample): each change is a setpoint and an EPOS2
+# command through the graph (realtime sends them on change), and a new value at every sample of
+# the ~70 ms the plate travels made ~180 setpoints/s and +0.17 core over the plain trigger. The
+# time-to-go law makes up a held value's error at the next change. ROS-free loop of the demo
+# control, 60 s (/tmp study, lockstep delay 4): 181 -> 41 torque changes/s, lock impulse
+# -0.47..+0.30 % -> -0.51..+0.49 %.
+STEER_HOLD = 0.01
+STEER_HOLD_SHARE = 0.25
 # Samples of commanded torque kept (the delays above must lie within them).
 HISTORY = 32
 # A sample this share of the trigger speed off the fitted ramp is a step (a touchdown impact):
@@ -245,6 +254,7 @@ class CompensatedCycle:
         self._watch_until = -math.inf
         self._watch_peak = 0.0
         self._last_t = self._last_omega = 0.0
+        self._steer_t = -math.inf
 
     # ------------------------------------------------------------------ prediction
     def lock_after(self, t: float) -> tuple[float, float]:
@@ -341,6 +351,10 @@ class CompensatedCycle:
                 feed = min(ahead, self._trigger_speed * (1.0 - 1e-12))
                 needed = STEER_GAIN * (self._trigger_speed - ahead) * self._inertia / acting
                 steer = min(max(needed, 0.0), self._torque)
+                if t - self._steer_t < min(STEER_HOLD, STEER_HOLD_SHARE * acting):
+                    steer = self._command  # held: the next change makes up the difference
+                else:
+                    self._steer_t = t
         out = self._cycle.update(t, feed)
         if out.triggered[0]:
             if not self._armed:  # fired plain: watch that brake's lock too
