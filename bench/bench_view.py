@@ -96,7 +96,7 @@ def run(duration: float, view: bool, state_rate: float | None, workdir: pathlib.
         thread.start()
     started = None
     for line in proc.stdout:
-        m = re.search(r'started (\w+) \(pid (\d+)\)', line)
+        m = re.search(r'started (\w+) \(pid (\d+)[,)]', line)
         if m:
             pids[m.group(1)] = int(m.group(2))
         if 'graph connected' in line:
