@@ -8,6 +8,7 @@ drives the replay's clock by publishing /clock, and checks that the file comes b
 
 import bisect
 import math
+import time
 
 from geometry_msgs.msg import PoseStamped
 import numpy as np
@@ -156,15 +157,19 @@ def test_csv_replay_reproduces_the_file(ros_processes, test_node, tmp_path):
     )
     test_node.wait_for_publishers(pose_sub)
     test_node.wait_for_subscribers(clock_pub)
-    # drive the node's clock from 10 s in 1 ms steps, well past the replay (2 x 0.25 s)
+    # drive the node's clock from 10 s in 1 ms steps until every pose is in. The replay starts
+    # when the node first sees the clock, which on a loaded host can be a few hundred ms of
+    # this clock late (a fixed 0.8 s of clock once stopped short of the last frames), so the
+    # clock runs on until the poses are in, for 20 s of wall time at most.
     t_ns = 10_000_000_000
-    while t_ns < 10_800_000_000 and len(received) < valid.sum():
+    deadline = time.monotonic() + 20.0
+    while len(received) < valid.sum() and time.monotonic() < deadline:
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(t_ns, 1_000_000_000)
         clock_pub.publish(msg)
         test_node.executor.spin_once(timeout_sec=0.002)
         t_ns += 1_000_000
-    test_node.spin_until(lambda: len(received) >= valid.sum(), timeout=10, what='all poses')
+    test_node.spin_until(lambda: len(received) >= valid.sum(), timeout=5, what='all poses')
     assert mocap.alive()
     indices = [round(r.pose.position.x / 0.01) - 1 for r in received]
     assert indices == list(np.flatnonzero(valid))  # every tracked frame once, in order
