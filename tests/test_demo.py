@@ -2,6 +2,7 @@
 its report and plots written."""
 
 import json
+import os
 import subprocess
 
 import pytest
@@ -56,3 +57,23 @@ def test_demo_records_analyses_and_the_bag_opens_in_rosbags_and_mcap_ros2(tmp_pa
 
     with Image.open(report_dir / 'demo.gif') as gif:
         assert gif.n_frames == 4 * 15  # the whole 4 s run (shorter than --gif-seconds), 15 fps
+
+
+def test_a_second_demo_keeps_the_first_run(tmp_path):
+    # `make demo` twice: the second run must not refuse the existing runs/demo.mcap, nor lose it
+    from robbit_bringup.demo import keep_previous
+
+    runs = tmp_path / 'runs'
+    (runs / 'demo.logs').mkdir(parents=True)
+    (runs / 'demo.mcap').write_bytes(b'first run')
+    (runs / 'demo.logs' / 'sim_node.log').write_text('first run log')
+    assert keep_previous(tmp_path / 'runs' / 'nothing.mcap') is None
+    kept = keep_previous(runs / 'demo.mcap')
+    assert not (runs / 'demo.mcap').exists() and not (runs / 'demo.logs').exists()
+    assert kept.read_bytes() == b'first run' and kept.name.startswith('demo-')
+    assert (kept.with_suffix('.logs') / 'sim_node.log').read_text() == 'first run log'
+    # the same second again: a new name, nothing replaced
+    (runs / 'demo.mcap').write_bytes(b'second run')
+    os.utime(runs / 'demo.mcap', (kept.stat().st_mtime,) * 2)
+    again = keep_previous(runs / 'demo.mcap')
+    assert again != kept and again.read_bytes() == b'second run' and kept.exists()

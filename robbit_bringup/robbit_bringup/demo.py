@@ -12,8 +12,27 @@ import argparse
 import pathlib
 import subprocess
 import sys
+import time
 
 from robbit_bringup import stack
+
+
+def keep_previous(bag: pathlib.Path) -> pathlib.Path | None:
+    """Move an earlier run's bag (and its logs) aside, named by its time, so that the demo can
+    be run again without losing it; returns where it went (None: there was none)."""
+    if not bag.exists():
+        return None
+    stamp = time.strftime('%Y%m%d-%H%M%S', time.localtime(bag.stat().st_mtime))
+    kept = bag.with_name(f'{bag.stem}-{stamp}{bag.suffix}')
+    n = 1
+    while kept.exists():
+        n += 1
+        kept = bag.with_name(f'{bag.stem}-{stamp}-{n}{bag.suffix}')
+    bag.rename(kept)
+    logs = bag.with_suffix('.logs')
+    if logs.is_dir():
+        logs.rename(kept.with_suffix('.logs'))
+    return kept
 
 
 def main(argv=None):
@@ -29,6 +48,9 @@ def main(argv=None):
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
 
     bag = args.runs_dir / f'{args.name}.mcap'
+    kept = keep_previous(bag)
+    if kept is not None:
+        print(f'demo: the previous {bag} is kept as {kept}')
     code = stack.main(
         [
             '--duration', str(args.duration),
