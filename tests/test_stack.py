@@ -67,9 +67,13 @@ def test_full_stack_hops_forward_for_10_s(tmp_path):
     assert_no_child_left(pids)
     # realtime: the control path, and only it, runs with raised priority (SCHED_FIFO, or nice
     # where the user may not have real-time priority)
-    raised = dict(
-        re.findall(r'started (\w+) \(pid \d+, (SCHED_FIFO \d+|nice -?\d+)\)', out.stdout)
-    )
+    raised = {
+        name: scheduling
+        for names, scheduling in re.findall(
+            r'stack: ([\w, ]+) now at (SCHED_FIFO \d+|nice -?\d+) \(t = ', out.stdout
+        )
+        for name in names.split(', ')
+    }
     if raised or 'control-path nodes run at normal priority' not in out.stdout:
         assert set(raised) == {'sim_node', 'motor_driver', 'brake_trigger'}, out.stdout[:2000]
     assert summary['sim_time'] >= 10.0

@@ -27,6 +27,12 @@ CONTROL_PATH = frozenset(
 )
 CONTROL_RT_PRIORITY = 10  # SCHED_FIFO, realtime pacing (low among RT: below kernel threads)
 CONTROL_NICE = -10  # the fallback without the right to SCHED_FIFO
+# [s of sim time] the control path is raised this far into the run, not at its start: with
+# SCHED_FIFO from the start, 2 of 8 (and 4 of 8) realtime runs lost ~0.3 s of /clock and
+# samples in motor_driver and brake_trigger early in the run (a watchdog and a stale-encoder
+# trip); some thread of the FIFO processes ran that long without blocking. At normal priority
+# until here: 0 of 10.
+PRIORITY_AFTER = 1.0
 SERIAL_ENCODER_TIMEOUT = 0.1  # [s] brake_trigger encoder_timeout over the serial EPOS2 link
 
 # Topics of the stack and what the recorder and the view take: the contract in robbit_common.

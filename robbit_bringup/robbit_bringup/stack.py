@@ -221,11 +221,21 @@ GRAPH_CHECK_PERIOD = 0.5  # s of wall time between two looks for a second /clock
 GRAPH_FAULT: list[str] = []  # why the run stopped early (a second graph), if it did
 
 
+def _raise_control_path(children, elapsed: float) -> bool:
+    """The control path at real-time priority now, with one line saying what it got."""
+    got = {c.name: c.raise_priority() for c in children if c.priority_wanted}
+    for scheduling in sorted(set(got.values())):
+        names = ', '.join(n for n, s in got.items() if s == scheduling)
+        print(f'stack: {names} now at {scheduling} (t = {elapsed:.1f} s)', flush=True)
+    return True
+
+
 def _run_for(duration, monitor, children, stop_requested, died):
     """Spin until `duration` s of sim time, a stop or a dead child; the summary (None if the
     clock never moved) and the sim time the run started at."""
     wall_start, sim_start = None, None
     next_report = 5.0
+    raised = False
     next_graph_check = time.monotonic() + GRAPH_CHECK_PERIOD
     while not stop_requested.is_set():
         monitor.spin_once()
@@ -250,6 +260,8 @@ def _run_for(duration, monitor, children, stop_requested, died):
         if sim_start is None:
             wall_start, sim_start = time.monotonic(), monitor.sim_time
         elapsed = monitor.sim_time - sim_start
+        if not raised and elapsed >= graph.PRIORITY_AFTER:
+            raised = _raise_control_path(children, elapsed)
         if elapsed >= next_report:
             hops = len(monitor.events)
             x = monitor.last_state.x if monitor.last_state else math.nan

@@ -4,6 +4,7 @@ their priority on the control path, and their stop in order (robbit_bringup.stac
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pathlib
 import signal
@@ -42,6 +43,20 @@ def resolve_executable(package: str, executable: str) -> pathlib.Path:
 _PRIORITY_NOTED = []
 
 
+def _threads(pid: int) -> list[int]:
+    """The thread ids of process pid (just pid when /proc cannot tell)."""
+    try:
+        return sorted(int(t) for t in os.listdir(f'/proc/{pid}/task'))
+    except OSError:
+        return [pid]
+
+
+def _each_thread(call, *args) -> None:
+    """call(*args) for one thread; a thread that has ended meanwhile is no error."""
+    with contextlib.suppress(ProcessLookupError):
+        call(*args)
+
+
 def _raise_priority(pid: int, name: str) -> str:
     """Real-time scheduling for a control-path child; returns what it got ('' = nothing).
 
@@ -50,16 +65,21 @@ def _raise_priority(pid: int, name: str) -> str:
     the sample -> servo command latency reach 6-8 ms p99 beside two CPU hogs; FIFO 0.7-1.1
     ms). The kernel's RT throttling (sched_rt_runtime_us) still leaves the rest of the host
     5 % of each second should a node spin. Without the right (CAP_SYS_NICE / rtprio limit)
-    nice CONTROL_NICE, else normal priority, with one line saying so. The child's threads
-    inherit it as they start (the call comes before its Python has started any).
+    nice CONTROL_NICE, else normal priority, with one line saying so. Every thread of the
+    running child is moved (the DDS threads too): the policy of a pid is its main thread's.
+    The stack calls this once the run is going (graph.PRIORITY_AFTER), not at the start.
     """
+    threads = _threads(pid)
     try:
-        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(graph.CONTROL_RT_PRIORITY))
+        for tid in threads:
+            _each_thread(os.sched_setscheduler, tid, os.SCHED_FIFO,
+                         os.sched_param(graph.CONTROL_RT_PRIORITY))  # fmt: skip
         return f'SCHED_FIFO {graph.CONTROL_RT_PRIORITY}'
     except OSError as error:
         fifo_error = error.strerror
     try:
-        os.setpriority(os.PRIO_PROCESS, pid, graph.CONTROL_NICE)
+        for tid in threads:
+            _each_thread(os.setpriority, os.PRIO_PROCESS, tid, graph.CONTROL_NICE)
         got = what = f'nice {graph.CONTROL_NICE}'
     except OSError as error:
         got, what = '', f'normal priority ({error.strerror})'
@@ -95,19 +115,21 @@ class Child:
             env={**os.environ, 'PYTHONUNBUFFERED': '1'},
             start_new_session=True,  # our signals reach it only when we forward them
         )
-        scheduling = ''
-        if priority and spec.name in graph.CONTROL_PATH:
-            scheduling = _raise_priority(self.proc.pid, spec.name)
+        # raised later, once the run is going (raise_priority; graph.PRIORITY_AFTER)
+        self.priority_wanted = priority and spec.name in graph.CONTROL_PATH
+        self.scheduling = ''
         self.stepping_done = threading.Event()  # the sim logged its final line
         self.problems = 0  # warning/error/fatal lines seen in the output
         self.health = NodeHealth()  # counts and trips its log reports
         self._thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
         self._thread.start()
-        print(
-            f'stack: started {spec.name} (pid {self.proc.pid}{", " if scheduling else ""}'
-            f'{scheduling})',
-            flush=True,
-        )
+        print(f'stack: started {spec.name} (pid {self.proc.pid})', flush=True)
+
+    def raise_priority(self) -> str:
+        """Real-time scheduling for every thread of a control-path child (once)."""
+        if self.priority_wanted and not self.scheduling and self.running():
+            self.scheduling = _raise_priority(self.proc.pid, self.name) or 'normal'
+        return self.scheduling
 
     def _pump(self, echo: bool):
         with open(self.log_path, 'wb') as log:
