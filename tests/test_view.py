@@ -27,12 +27,12 @@ NEW_TORQUE = 0.18  # [N*m]; robbit.yaml has 0.16
 CONFIG = Path(__file__).resolve().parents[1] / 'robbit_bringup' / 'config' / 'robbit.yaml'
 
 
-def flywheel_torque(torque: float) -> float:
+def event_torque(torque: float) -> float:
     """brake_trigger's `torque` as a BrakeEvent carries it: on the flywheel side."""
+    from robbit_control.motor import flywheel_torque
+
     trigger = yaml.safe_load(CONFIG.read_text())['/robbit/brake_trigger']['ros__parameters']
-    if trigger['torque_reference'] == 'motor':
-        return torque * trigger['gear_ratio']
-    return torque
+    return flywheel_torque(torque, trigger['torque_reference'], trigger['gear_ratio'])
 
 
 def free_port() -> int:
@@ -173,5 +173,5 @@ def test_stack_view_serves_scene_plots_time_and_parameters(tmp_path):
         if t > set_sim_time + 0.5
     ]
     assert late, 'no brake after the torque change'
-    expected = flywheel_torque(NEW_TORQUE)
+    expected = event_torque(NEW_TORQUE)
     assert all(math.isclose(torque, expected) for _, torque in late), (expected, late)

@@ -221,13 +221,12 @@ GRAPH_CHECK_PERIOD = 0.5  # s of wall time between two looks for a second /clock
 GRAPH_FAULT: list[str] = []  # why the run stopped early (a second graph), if it did
 
 
-def _raise_control_path(children, elapsed: float) -> bool:
+def _raise_control_path(children, elapsed: float) -> None:
     """The control path at real-time priority now, with one line saying what it got."""
     got = {c.name: c.raise_priority() for c in children if c.priority_wanted}
     for scheduling in sorted(set(got.values())):
         names = ', '.join(n for n, s in got.items() if s == scheduling)
         print(f'stack: {names} now at {scheduling} (t = {elapsed:.1f} s)', flush=True)
-    return True
 
 
 def _run_for(duration, monitor, children, stop_requested, died):
@@ -261,7 +260,8 @@ def _run_for(duration, monitor, children, stop_requested, died):
             wall_start, sim_start = time.monotonic(), monitor.sim_time
         elapsed = monitor.sim_time - sim_start
         if not raised and elapsed >= graph.PRIORITY_AFTER:
-            raised = _raise_control_path(children, elapsed)
+            _raise_control_path(children, elapsed)
+            raised = True
         if elapsed >= next_report:
             hops = len(monitor.events)
             x = monitor.last_state.x if monitor.last_state else math.nan
