@@ -372,11 +372,10 @@ class Recorder(RobbitNode):
                 self.skipped.add(name)
                 continue
             if record is not None and (
-                not _compatible(record, adapted)
-                or (record['received'] == 0 and _stricter(adapted, record))
+                not _compatible(record, adapted) or self._may_upgrade(name, record, adapted)
             ):
-                # Incompatible: nothing would arrive. Weaker than offered and nothing taken
-                # yet: upgrade without risking duplicates.
+                # Incompatible: nothing would arrive. Weaker than offered and nothing matched
+                # yet: upgrade, with nothing in flight to lose and no duplicates.
                 self.get_logger().warning(
                     f'{name}: publishers offer {adapted["reliability"]}/{adapted["durability"]}, '
                     f'not {record["reliability"]}/{record["durability"]}; resubscribing'
@@ -392,6 +391,27 @@ class Recorder(RobbitNode):
             record['publishers_seen'] = count
             if name not in self.bag.topics:
                 self._register(name, publishers)
+
+    def _may_upgrade(self, name: str, record: dict, adapted: dict) -> bool:
+        """Whether a compatible but weaker subscription can be replaced by a stricter one.
+
+        Only while it has matched no publisher and taken nothing. A matched reader may hold or
+        be about to receive messages that its replacement, volatile and not yet matched, would
+        never see: the first messages of a run. It is kept then (a best-effort reader on a
+        reliable writer still gets everything the transport delivers) and that is logged once.
+        """
+        if not _stricter(adapted, record):
+            return False
+        if record['received'] == 0 and record['subscription'].get_publisher_count() == 0:
+            return True
+        if not record.get('kept_weaker'):
+            record['kept_weaker'] = True
+            self.get_logger().info(
+                f'{name}: publishers offer {adapted["reliability"]}/{adapted["durability"]}; '
+                f'keeping the matched {record["reliability"]}/{record["durability"]} '
+                'subscription (resubscribing would lose what is in flight)'
+            )
+        return False
 
     def _report_matches(self) -> None:
         """Log when a subscription's matched publishers change (the reader side of a match).
