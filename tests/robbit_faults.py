@@ -381,6 +381,12 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         # stamps the MCAP writer cannot take as they are (issue 13 item 2: the recorder died)
         ('motor/state', MotorState, 10, {'header.stamp.sec': 2**31 - 1}),
         ('gait/metrics', GaitMetrics, 10, {'header.stamp.sec': -(2**31)}),
+        (
+            'mocap/pose',
+            PoseStamped,
+            qos_profile_sensor_data,
+            {'pose.position.x': nan, 'pose.orientation.w': inf},
+        ),
     ]
     run = StackRun(where, 'bad_values', 14.0)
     run.connected()
@@ -399,6 +405,7 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         _, readers = graph.expected_endpoints(graph.sim_graph(record=True))
         for topic, publisher in publishers.items():
             probe.wait_for_subscribers(publisher, readers[graph.qualify(topic)], timeout=30.0)
+        injecting = time.monotonic()
         for topic, msg_type, _qos, values in cases:
             msg = msg_type()
             for name, value in values.items():
@@ -413,19 +420,12 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
             probe.spin_for(0.2)
             result = FaultResult('bad values on a topic', f'{topic} {values}')
             result.reported = run.proc.poll() is None  # the graph lives on
+            if not result.reported:
+                result.notes.append(
+                    f'the stack had exited ({run.proc.returncode}) '
+                    f'{time.monotonic() - injecting:.1f} s after the injection began'
+                )
             results.append(result)
-        pose = PoseStamped()
-        pose.pose.position.x = nan
-        pose.pose.orientation.w = inf
-        pub = probe.node.create_publisher(PoseStamped, 'mocap/pose', qos_profile_sensor_data)
-        probe.wait_for_subscribers(pub, readers[graph.qualify('mocap/pose')], timeout=30.0)
-        for _ in range(5):
-            pub.publish(pose)
-            probe.spin_for(0.02)
-        result = FaultResult('bad values on a topic', 'mocap/pose {position.x: nan, w: inf}')
-        probe.spin_for(0.3)
-        result.reported = run.proc.poll() is None
-        results.append(result)
     finally:
         probe.close()
     code = run.wait()
