@@ -48,6 +48,21 @@ def test_takeoff_energy_definition():
     assert np.isnan(takeoff_state(-1.0, 0.5 * float(posture_energy(-1.0, P)), P))
 
 
+@pytest.mark.parametrize('backend', ['numpy', 'numba'])
+def test_touchdown_is_a_root_to_round_off(backend):
+    """The flight ends on the ground to the last bits: a Newton step that no longer moves the
+    time is the root, even on the bracket's edge (it used to bisect away from it: 1e-13 m)."""
+    rng = np.random.default_rng(3)
+    phi0, w0 = rng.uniform(-1.0, -0.3, 500), rng.uniform(-4.0, -2.0, 500)
+    res = return_map(phi0, w0, 0.25, 0.055, P, backend=backend)
+    _vx0, vy0 = rolling_velocity(phi0, w0, P)
+    t = res.flight_time
+    y = P.radius - P.eccentricity * np.cos(phi0) + vy0 * t - 0.5 * P.gravity * t**2
+    gap = y + P.eccentricity * np.cos(res.touchdown_phi) - P.radius
+    assert np.isfinite(gap).all()
+    assert np.abs(gap).max() <= 1e-15
+
+
 def test_cycle_invariants():
     """Touchdown on the ground, momentum about the contact kept, eq 15's energy integral."""
     phi0, w0, torque, dz = -0.5, -3.3, 0.28, 0.052

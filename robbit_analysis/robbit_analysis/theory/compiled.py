@@ -263,8 +263,15 @@ def _touchdown_time(phi0, rate0, alpha, t_on, y0, vy0, pp):
     lo = 0.0
     hi = t_max * (n / n)
     prev = 0.0
+    # The foot term (a cos(phi) - R, or sigma_y) is never below -reach: while the CoM's
+    # parabola alone keeps the gap above that with a margin, a sample is positive without its
+    # libm call. The bracket (first sample with gap <= 0) is the same as sampling all of them.
+    reach = a + math.sqrt(max(pp[P_A2], pp[P_B2])) + 1e-9 if ellipse else a + r + 1e-9
     for i in range(1, n + 1):
         ts = t_max * (i / n)
+        if y0 + vy0 * ts - 0.5 * g * (ts * ts) > reach and i < n:
+            prev = ts
+            continue
         late = max(ts - t_on, 0.0)
         ph = phi0 + rate0 * ts + 0.5 * alpha * (late * late)
         if ellipse:
@@ -294,6 +301,8 @@ def _touchdown_time(phi0, rate0, alpha, t_on, y0, vy0, pp):
         else:
             hi = t
         newton = t - f / df
+        if newton == t:
+            break  # a root to the last bit (f = 0, or a step below t's resolution)
         if newton > lo and newton < hi and math.isfinite(newton):
             t_new = newton
         else:

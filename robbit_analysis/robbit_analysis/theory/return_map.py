@@ -352,10 +352,13 @@ def _first_touchdown(phi0, rate0, alpha, t_on, y0, vy0, p):
         hi = np.where(positive, hi, t)
         with np.errstate(divide='ignore', invalid='ignore'):
             newton = t - f / df
+        # A Newton step that does not move t is a root to the last bit (f = 0 at worst): kept.
+        # (It lies on the bracket's edge, so the bracket test alone would bisect away from it.)
+        exact = newton == t
         inside = (newton > lo) & (newton < hi) & np.isfinite(newton)
-        t_new = np.where(inside, newton, 0.5 * (lo + hi))
+        t_new = np.where(exact, t, np.where(inside, newton, 0.5 * (lo + hi)))
         # An element stops once converged, so its result does not depend on the batch.
-        converged = np.abs(t_new - t) <= 1e-15 + 1e-13 * t
+        converged = exact | (np.abs(t_new - t) <= 1e-15 + 1e-13 * t)
         t = np.where(done, t, t_new)
         done |= converged
         if done.all():
