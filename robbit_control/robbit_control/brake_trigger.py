@@ -31,10 +31,6 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
-from rclpy.qos import (
-    QoSProfile,
-    ReliabilityPolicy,
-)
 from std_srvs.srv import SetBool
 
 from robbit_common.heartbeat import ChangeOrHeartbeat
@@ -59,9 +55,10 @@ from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
 STALE_BRAKE_STATES = ('release', 'engage')
 MIN_PULSE_SEPARATION_US = 20
-# Reliable; the writer keeps 100 samples until every reader acked them, so a reader that takes
-# in batches (the recorder) gets every command even at 1 kHz (lockstep).
-COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+# The contract's QoS (reliable); the writer keeps 100 samples until every reader acked them, so
+# a reader that takes in batches (the recorder) gets every command even at 1 kHz (lockstep).
+SETPOINT_QOS = contract_qos('motor/torque_setpoint', 100)
+BRAKE_QOS = contract_qos('brake/command', 100)
 EVENT_QOS = contract_qos('brake/events', 100)
 CYCLE_PARAMETERS = frozenset(
     (
@@ -108,8 +105,10 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self._brake_msg = BrakeCommand()
         self._setpoint_due = ChangeOrHeartbeat(self.get_parameter('setpoint_heartbeat').value)
 
-        self.torque_pub = self.create_publisher(MotorCommand, 'motor/torque_setpoint', COMMAND_QOS)
-        self.brake_pub = self.create_publisher(BrakeCommand, 'brake/command', COMMAND_QOS)
+        self.torque_pub = self.create_publisher(
+            MotorCommand, 'motor/torque_setpoint', SETPOINT_QOS
+        )
+        self.brake_pub = self.create_publisher(BrakeCommand, 'brake/command', BRAKE_QOS)
         self.event_pub = self.create_publisher(BrakeEvent, 'brake/events', EVENT_QOS)
         value = self.get_parameter
         self.accept_unused_parameters(

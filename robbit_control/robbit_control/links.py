@@ -15,8 +15,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from robbit_common.qos import contract_qos
 from robbit_control.seams import ServoLink
 from robbit_msgs.msg import HwServoCommand
 from robbit_protocols.servo_line import (  # noqa: F401  (the limits re-exported)
@@ -27,16 +27,14 @@ from robbit_protocols.servo_line import (  # noqa: F401  (the limits re-exported
 
 
 class TopicServoLink:
-    """HwServoCommand on ``hw/servo/command`` (reliable, depth 1)."""
+    """HwServoCommand on ``hw/servo/command`` (the contract's QoS: reliable; depth 1)."""
 
     def __init__(self, node: Node, engage_us: int, release_us: int) -> None:
         self._node = node
         self.set_pulse_widths(engage_us, release_us)
         self._msg = HwServoCommand()
         self._pub = node.create_publisher(
-            HwServoCommand,
-            'hw/servo/command',
-            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
+            HwServoCommand, 'hw/servo/command', contract_qos('hw/servo/command', 1)
         )
 
     def set_pulse_widths(self, engage_us: int, release_us: int) -> None:

@@ -16,15 +16,15 @@ from collections.abc import Callable
 
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from robbit_common.polled import SAMPLE_READER_QOS
+from robbit_common.qos import contract_qos
 from robbit_control.seams import MotorFeedback, MotorTransport, RateMeter
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback
 
-# Reliable; the writer keeps 100 samples until every reader acked them, so a reader that takes
-# in batches (the recorder) gets every command even at 1 kHz (lockstep).
-COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+# The contract's QoS (reliable); the writer keeps 100 samples until every reader acked them, so
+# a reader that takes in batches (the recorder) gets every command even at 1 kHz (lockstep).
+COMMAND_QOS = contract_qos('hw/motor/command', 100)
 
 
 class TopicMotorTransport:

@@ -20,14 +20,13 @@ import threading
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 
 from robbit_common import params as robbit_params
 from robbit_common.params import RobbitNode
+from robbit_common.qos import contract_qos
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand
 from robbit_sim.emulators import arduino_emulator, epos2_emulator
-
-COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class _EmulatorNode(RobbitNode):
@@ -66,7 +65,9 @@ class Epos2EmulatorNode(_EmulatorNode):
         self._lock = threading.Lock()
         self._feedback = (0, 0, 0)
         self._stamp = None  # header stamp (sim time) of the latest feedback
-        self._command_pub = self.create_publisher(HwMotorCommand, 'hw/motor/command', COMMAND_QOS)
+        self._command_pub = self.create_publisher(
+            HwMotorCommand, 'hw/motor/command', contract_qos('hw/motor/command', 1)
+        )
         self.create_subscription(
             HwMotorFeedback, 'hw/motor/feedback', self._on_feedback, qos_profile_sensor_data
         )
@@ -108,7 +109,9 @@ class ServoEmulatorNode(_EmulatorNode):
 
     def __init__(self):
         super().__init__('servo_emulator')
-        self._pub = self.create_publisher(HwServoCommand, 'hw/servo/command', COMMAND_QOS)
+        self._pub = self.create_publisher(
+            HwServoCommand, 'hw/servo/command', contract_qos('hw/servo/command', 1)
+        )
         self.emulator = arduino_emulator.ArduinoEmulator(
             on_pulse=self._on_pulse, link=self.link_path
         )
