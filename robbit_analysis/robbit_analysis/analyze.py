@@ -27,9 +27,9 @@ from robbit_analysis.metrics import (
     CubeParams,
     GaitFigures,
     compute_gait_figures,
-    planar_from_pose,
 )
 from robbit_bag.reader import BagError, Run, describe_salvage, read_bag, read_columns
+from robbit_sim.mocap_frames import poses_to_planar
 
 TOPICS = ('sim/state', 'mocap/pose', 'brake/events', 'motor/state')
 # The fields the analysis reads (streamed as columns: memory grows with these, not the bag).
@@ -38,7 +38,9 @@ FIELDS = {
     'mocap/pose': (
         'pose.position.x',
         'pose.position.z',
+        'pose.orientation.x',
         'pose.orientation.y',
+        'pose.orientation.z',
         'pose.orientation.w',
     ),
     'brake/events': ('impulse',),
@@ -107,11 +109,10 @@ def run_series(run: Run) -> RunSeries:
     state = run.topic('sim/state')
     pose = run.topic('mocap/pose')
     if pose is not None and len(pose) >= 2:
-        x, y, phi = planar_from_pose(
+        x, y, phi = poses_to_planar(
             pose.field('pose.position.x'),
             pose.field('pose.position.z'),
-            pose.field('pose.orientation.y'),
-            pose.field('pose.orientation.w'),
+            *(pose.field(f'pose.orientation.{axis}') for axis in 'xyzw'),
         )
         source, t = 'mocap', pose.t
         phi = np.unwrap(phi)

@@ -23,8 +23,8 @@ import sys
 import numpy as np
 
 from robbit_analysis import scene
-from robbit_analysis.metrics import planar_from_pose
 from robbit_bag.reader import BagError, read_bag
+from robbit_sim.mocap_frames import poses_to_planar
 
 TOPICS = ('sim/state', 'motor/state', 'mocap/pose', 'brake/command')
 TRAIL = 2.0  # [s] of sim time
@@ -72,11 +72,10 @@ def load(bag, start=None, end=None):
         data['torque_t'], data['torque'] = motor.t, motor.field('torque_applied')
     pose = run.topic('mocap/pose')
     if pose is not None and len(pose):
-        mx, my, mphi = planar_from_pose(
+        mx, my, mphi = poses_to_planar(
             pose.field('pose.position.x'),
             pose.field('pose.position.z'),
-            pose.field('pose.orientation.y'),
-            pose.field('pose.orientation.w'),
+            *(pose.field(f'pose.orientation.{axis}') for axis in 'xyzw'),
         )
         data.update(mocap_t=pose.t, mocap_x=mx, mocap_y=my, mocap_phi=mphi)
     return data, scene.Geometry.from_run_parameters(run.parameters), (start, end)

@@ -33,7 +33,7 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 
-from robbit_analysis.metrics import CubeParams, OnlineGaitMetrics, planar_from_pose
+from robbit_analysis.metrics import CubeParams, OnlineGaitMetrics
 from robbit_common import params as robbit_params
 from robbit_common.param_spec import ParamSpec
 from robbit_common.params import RobbitNode
@@ -41,6 +41,7 @@ from robbit_common.polled import PolledGroup, never_dispatched, spin_polled, tak
 from robbit_common.published import CountedPublishers
 from robbit_common.qos import contract_qos
 from robbit_msgs.msg import BrakeEvent, GaitMetrics, RobotState
+from robbit_sim.mocap_frames import poses_to_planar
 
 SOURCES = ('auto', 'mocap', 'sim')
 SERVICE_PERIOD = 0.05  # [s] wall time between executor passes (brakes, clock, timer, services)
@@ -167,12 +168,19 @@ class GaitMetricsNode(CountedPublishers, RobbitNode):
         """A batch of PoseStamped into the mocap window (planar map once for the batch)."""
         p = np.array(
             [
-                (m.pose.position.x, m.pose.position.z, m.pose.orientation.y, m.pose.orientation.w)
+                (
+                    m.pose.position.x,
+                    m.pose.position.z,
+                    m.pose.orientation.x,
+                    m.pose.orientation.y,
+                    m.pose.orientation.z,
+                    m.pose.orientation.w,
+                )
                 for m in poses
             ],
             dtype=float,
-        ).reshape(-1, 4)
-        xs, ys, phis = planar_from_pose(p[:, 0], p[:, 1], p[:, 2], p[:, 3])
+        ).reshape(-1, 6)
+        xs, ys, phis = poses_to_planar(*p.T)
         for msg, x, y, phi in zip(poses, xs.tolist(), ys.tolist(), phis.tolist()):
             self.mocap.add_sample(_seconds(msg.header.stamp), x, y, phi)
 

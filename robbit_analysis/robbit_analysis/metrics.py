@@ -343,13 +343,6 @@ def flight_fraction(
     return math.nan
 
 
-def planar_from_pose(px, pz, qy, qw):
-    """design.md §4 mocap map inverted: x = position.x, y = position.z, φ = −(rotation about y)."""
-    phi = -2.0 * np.arctan2(np.asarray(qy, dtype=float), np.asarray(qw, dtype=float))
-    phi = (phi + np.pi) % (2 * np.pi) - np.pi
-    return np.asarray(px, dtype=float), np.asarray(pz, dtype=float), phi
-
-
 def cycle_segments(t, values: dict, brake_t, first: int = 0, count: int = 10, step: int = 1):
     """Per control cycle (brake k to k+step: step 2 for a period-2 gait) from brake `first`,
     at most `count` cycles: the cycle progress [%] and each series, x made relative to its

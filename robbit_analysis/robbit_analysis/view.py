@@ -54,11 +54,11 @@ from rclpy.qos import (
 )
 
 from robbit_analysis import scene
-from robbit_analysis.metrics import planar_from_pose
 from robbit_common import params as robbit_params
 from robbit_common.param_spec import ParamSpec
 from robbit_common.qos import contract_qos
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, GaitMetrics, MotorState, RobotState
+from robbit_sim.mocap_frames import pose_to_planar
 
 DEFAULT_PORT = 8765
 PARAM_RETRY = 2.0  # [s] wall time before an unanswered parameter request is sent again
@@ -629,8 +629,7 @@ class ViewNode:
                 last_pose = self.mocap.last
                 if last_pose is not None and abs(stamp_ns(last_pose.header.stamp) - t_ns) < 0.5e9:
                     p, q = last_pose.pose.position, last_pose.pose.orientation
-                    mx, my, mphi = planar_from_pose(p.x, p.z, q.y, q.w)
-                    mocap = (float(mx), float(my), float(mphi))
+                    mocap = pose_to_planar((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
                 update = build_scene(
                     self.geometry,
                     state,

@@ -11,7 +11,6 @@ from robbit_analysis.metrics import (
     compute_gait_figures,
     cycle_segments,
     flight_fraction,
-    planar_from_pose,
     steady_tail,
 )
 from robbit_analysis.theory.cube import cube_line_for
@@ -103,13 +102,6 @@ def test_flight_fraction_from_contact_flags_and_from_the_mocap_gap():
     phi = 0.2 * np.sin(t)
     y = cube.radius - cube.eccentricity * np.cos(phi) + np.where(contact, 0.0, 0.01)
     assert flight_fraction(0.0, 10.0, t=t, y=y, phi=phi) == pytest.approx(0.2, abs=1e-3)
-
-
-def test_planar_from_pose_inverts_the_design_map():
-    phi = np.array([-2.5, -0.4, 0.0, 0.7, 3.0])
-    x, y, back = planar_from_pose([1, 2, 3, 4, 5], [0.1] * 5, np.sin(-phi / 2), np.cos(-phi / 2))
-    assert back == pytest.approx(phi)
-    assert list(x) == [1, 2, 3, 4, 5] and list(y) == [0.1] * 5
 
 
 def test_cycle_segments_go_from_brake_to_brake():

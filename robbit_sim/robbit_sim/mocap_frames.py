@@ -90,15 +90,23 @@ def small_rotation_quaternion(rotation_vector) -> np.ndarray:
     return np.array([axis[0] * s, axis[1] * s, axis[2] * s, math.cos(0.5 * angle)])
 
 
-def pose_to_planar(position, quaternion) -> tuple[float, float, float]:
-    """Planar (x [m], y [m], φ [rad]) of a world pose; the inverse of `planar_to_pose`.
+def poses_to_planar(px, pz, qx, qy, qz, qw):
+    """Planar (x [m], y [m], φ [rad]) arrays of world poses: position x, z and the orientation
+    quaternion (x, y, z, w), arrays (or scalars) of one length; the inverse of `planar_to_pose`.
 
-    φ is read from where the body's x axis points in the world x-z plane, so a small
-    out-of-plane tilt (mocap noise) does not bias it. φ is wrapped to (−π, π].
+    φ is read from where the body's x axis points in the world x-z plane (the first column of
+    the rotation matrix, R[2, 0] over R[0, 0], both scaled by |q|², so no normalisation), so a
+    small out-of-plane tilt (mocap noise) does not bias it. φ is wrapped to [−π, π].
     """
-    r = quaternion_to_matrix(quaternion)
-    phi = math.atan2(r[2, 0], r[0, 0])
-    return float(position[0]), float(position[2]), phi
+    qx, qy, qz, qw = (np.asarray(q, dtype=float) for q in (qx, qy, qz, qw))
+    phi = np.arctan2(2.0 * (qx * qz - qy * qw), qw * qw + qx * qx - qy * qy - qz * qz)
+    return np.asarray(px, dtype=float), np.asarray(pz, dtype=float), phi
+
+
+def pose_to_planar(position, quaternion) -> tuple[float, float, float]:
+    """Planar (x [m], y [m], φ [rad]) of one world pose (`poses_to_planar`)."""
+    x, y, phi = poses_to_planar(position[0], position[2], *quaternion)
+    return float(x), float(y), float(phi)
 
 
 def y_up_to_z_up(position, quaternion):

@@ -8,6 +8,7 @@ import pytest
 from robbit_sim.mocap_frames import (
     planar_to_pose,
     pose_to_planar,
+    poses_to_planar,
     quaternion_multiply,
     quaternion_to_matrix,
     small_rotation_quaternion,
@@ -45,6 +46,16 @@ def test_round_trip(phi):
     x, y, phi_back = pose_to_planar(position, q)
     assert (x, y) == (1.5, 0.12)
     assert phi_back == pytest.approx(phi, abs=1e-12)
+
+
+def test_poses_to_planar_inverts_the_design_map():
+    phi = np.array([-2.5, -0.4, 0.0, 0.7, 3.0])
+    zero = np.zeros(5)
+    x, y, back = poses_to_planar(
+        [1, 2, 3, 4, 5], [0.1] * 5, zero, np.sin(-phi / 2), zero, np.cos(-phi / 2)
+    )
+    assert back == pytest.approx(phi)
+    assert list(x) == [1, 2, 3, 4, 5] and list(y) == [0.1] * 5
 
 
 def test_small_tilt_out_of_plane_leaves_phi_unbiased():
