@@ -210,6 +210,41 @@ def segments_of(t, x, starts) -> list[dict]:
     ]
 
 
+@dataclass(frozen=True)
+class WindowFigures:
+    """The figures of one window that every gait summary shares (SI units; NaN where undefined)."""
+
+    speed: float  # [m/s]
+    impulse_per_distance: float  # [N·m·s/m]
+    hop_frequency: float  # [Hz]
+    period: float  # [s]
+    gait: str
+    hops: int
+    impulse: float  # [N·m·s]
+
+
+def window_figures(distance: float, covered: float, impulses, strides) -> WindowFigures:
+    """Speed, dζ/x, hop frequency, period and gait of one window (docs/analysis.md).
+
+    :param distance: Δx of the CoM in the window [m]
+    :param covered: the window's length [s], > 0
+    :param impulses: dζ of the brakes in the window [N·m·s]
+    :param strides: brake-to-brake intervals of the window [s] (the gait's last GAIT_STRIDES)
+    """
+    impulses = np.asarray(impulses, dtype=float)
+    strides = np.asarray(strides, dtype=float)
+    impulse = float(np.sum(impulses))
+    return WindowFigures(
+        speed=distance / covered,
+        impulse_per_distance=impulse / distance if distance != 0 else math.nan,
+        hop_frequency=len(impulses) / covered,
+        period=float(np.mean(strides)) if len(strides) else math.nan,
+        gait=classify_gait(strides[-GAIT_STRIDES:]),
+        hops=len(impulses),
+        impulse=impulse,
+    )
+
+
 def _interp(t, values, at):
     return float(np.interp(at, t, values))
 
@@ -266,20 +301,17 @@ def compute_gait_figures(
         return figures
     dx = _interp(t, x, end) - _interp(t, x, w_start)
     in_window = (brake_t > w_start) & (brake_t <= end)
-    figures.distance = dx
-    figures.speed = dx / covered
-    figures.hops = int(np.count_nonzero(in_window))
-    figures.impulse = float(np.sum(brake_impulse[in_window]))
-    figures.impulse_per_distance = figures.impulse / dx if dx != 0 else math.nan
-    figures.hop_frequency = figures.hops / covered
-
     window_strides = np.diff(brake_t[in_window])
     if len(starts):  # a stride across a reset is no stride of the gait
         reset_t = t[starts]
         crossing = np.searchsorted(reset_t, brake_t[in_window], side='left')
         window_strides = window_strides[np.diff(crossing) == 0]
+    core = window_figures(dx, covered, brake_impulse[in_window], window_strides)
+    figures.distance = dx
+    for name in ('speed', 'impulse_per_distance', 'hop_frequency', 'period', 'gait', 'hops'):
+        setattr(figures, name, getattr(core, name))
+    figures.impulse = core.impulse
     if len(window_strides):
-        figures.period = float(np.mean(window_strides))
         figures.strides = StrideStats(
             count=len(window_strides),
             mean=figures.period,
@@ -288,7 +320,6 @@ def compute_gait_figures(
             max=float(np.max(window_strides)),
             cv=float(np.std(window_strides) / figures.period) if figures.period else math.nan,
         )
-    figures.gait = classify_gait(window_strides[-GAIT_STRIDES:])
     all_strides = np.diff(brake_t)
     if figures.gait in ('period-1', 'period-2'):
         first = steady_tail(all_strides, figures.gait)

@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from robbit_analysis.metrics import GAIT_STRIDES, classify_gait
+from robbit_analysis.metrics import window_figures
 from robbit_analysis.theory.cube import cube_lever, cube_speed
 
 # side of the gear the sweep's torques are given on (as robbit_control.motor)
@@ -169,18 +169,18 @@ def simulate_chunk(
         ev = np.array(events[j]).reshape(-1, 3)
         in_window = ev[ev[:, 0] >= t_from - 1e-12]
         dx = float(x_end[j] - x_start[j])
-        times = in_window[:, 0]
-        strides = np.diff(times)
+        core = window_figures(dx, t_window, in_window[:, 2], np.diff(in_window[:, 0]))
         rows.append(
             dict(
                 torque=float(torque[j]),
                 impulse_limit=float(limit[j]),
-                speed=dx / t_window,
-                impulse_per_distance=float(in_window[:, 2].sum() / dx) if dx > 0 else math.nan,
-                hop_frequency=len(times) / t_window,
-                period=float(strides.mean()) if strides.size else math.nan,
+                speed=core.speed,
+                # Fig 7's axis: undefined for a control that does not go forward
+                impulse_per_distance=core.impulse_per_distance if dx > 0 else math.nan,
+                hop_frequency=core.hop_frequency,
+                period=core.period,
                 first_brake_time=float(ev[0, 0]) if len(ev) else math.nan,
-                gait=classify_gait(strides[-GAIT_STRIDES:]),
+                gait=core.gait,
                 flight_fraction=float(airborne[j]) / (steps - window_start),
             )
         )

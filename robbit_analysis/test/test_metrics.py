@@ -12,6 +12,7 @@ from robbit_analysis.metrics import (
     cycle_segments,
     flight_fraction,
     steady_tail,
+    window_figures,
 )
 from robbit_analysis.theory.cube import cube_line_for
 
@@ -24,6 +25,20 @@ def test_gait_classes_with_the_2_percent_tolerance():
     assert classify_gait([0.3, 0.25, 0.41, 0.28, 0.35]) == 'irregular'
     assert classify_gait([0.3, 0.3]) == 'none'
     assert classify_gait([]) == 'none'
+    # (the sweep's cases, from test_sweep when the sweep had its own copy of the figures)
+    assert classify_gait([0.2, 0.4] * 4) == 'period-2'
+    assert classify_gait([0.2, 0.3, 0.5, 0.25, 0.41, 0.33]) == 'irregular'
+
+
+def test_window_figures_are_the_definitions():
+    core = window_figures(2.0, 4.0, [0.05] * 8, [0.5] * 7)
+    assert core.speed == 0.5 and core.hop_frequency == 2.0 and core.hops == 8
+    assert core.impulse == pytest.approx(0.4)
+    assert core.impulse_per_distance == pytest.approx(0.2)
+    assert core.period == 0.5 and core.gait == 'period-1'
+    still = window_figures(0.0, 4.0, [], [])
+    assert still.speed == 0.0 and math.isnan(still.impulse_per_distance)
+    assert math.isnan(still.period) and still.gait == 'none' and still.hops == 0
 
 
 def test_steady_tail_finds_the_end_of_the_transient():

@@ -50,13 +50,6 @@ def test_parse_range_and_cli_errors(capsys):
     assert '--torque: expected A or A:B:N' in capsys.readouterr().err
 
 
-def test_classify_gait():
-    assert sweep.classify_gait([0.3] * 8) == 'period-1'
-    assert sweep.classify_gait([0.2, 0.4] * 4) == 'period-2'
-    assert sweep.classify_gait([0.2, 0.3, 0.5, 0.25, 0.41, 0.33]) == 'irregular'
-    assert sweep.classify_gait([0.3, 0.3]) == 'none'
-
-
 def test_brake_trigger_runs_the_same_cycle():
     """brake_trigger's state machine is robbit_control.msi.MsiCycle (checked in the sources):
     the node takes its cycle from lock_prediction.make_cycle, which builds MsiCycle (plain) or
