@@ -46,6 +46,7 @@ from robbit_analysis.theory.cube import (
     cube_impulse_per_distance,
     cube_lever,
 )
+from robbit_common import robot
 
 DEFAULT_WINDOW = 10.0  # [s]
 GAIT_TOLERANCE = 0.02  # relative stride tolerance of the gait classes
@@ -59,11 +60,11 @@ RESET_SPEED = 2.0  # [m/s] ...is a ~/reset, not travel (the robot rolls < 1 m/s)
 class CubeParams:
     """The robot parameters eq 21 needs (paper Table I defaults, mass_model 'total')."""
 
-    radius: float = 0.2
-    eccentricity: float = 0.1
-    mass: float = 0.974 + 0.431
-    body_inertia: float = 3e-3
-    gravity: float = 9.81
+    radius: float = robot.RADIUS
+    eccentricity: float = robot.ECCENTRICITY
+    mass: float = robot.BODY_MASS + robot.FLYWHEEL_MASS
+    body_inertia: float = robot.BODY_INERTIA
+    gravity: float = robot.GRAVITY
 
     @classmethod
     def from_run_parameters(cls, parameters: dict) -> CubeParams:
@@ -83,8 +84,8 @@ class CubeParams:
         for key in ('radius', 'eccentricity', 'body_inertia', 'gravity'):
             if isinstance(found.get(key), int | float) and not isinstance(found[key], bool):
                 values[key] = float(found[key])
-        body = found.get('body_mass', 0.974)
-        flywheel = found.get('flywheel_mass', 0.431)
+        body = found.get('body_mass', robot.BODY_MASS)
+        flywheel = found.get('flywheel_mass', robot.FLYWHEEL_MASS)
         if isinstance(body, int | float) and isinstance(flywheel, int | float):
             values['mass'] = float(body) + (
                 0.0 if found.get('mass_model') == 'body' else float(flywheel)

@@ -3,6 +3,10 @@
 # to every node; each node's own defaults (and ranges) are declared in its code and listed in
 # its package's config/*.yaml. Nodes run in the /robbit namespace. Torques are motor-side
 # (torque_reference: motor, the reading docs/fidelity.md chose from the paper's evidence).
+# The robot's constants (inertias, gear ratio, motor and encoder, servo pulse widths) are not
+# restated for the drivers: their defaults are robbit_common.robot, the sim's too. sim_node's
+# physics/epos2/servo block stays (the recorder writes this file into the bag as the run's
+# parameters, and the analysis reads the robot from it); a test checks it equals the defaults.
 
 /robbit/recorder:
   ros__parameters:
@@ -121,9 +125,6 @@
     retries: 3                    # extra tries per transaction
     resync_delay: 0.5             # [s] after a timeout, > EPOS2 frame timeout 0x2005
     recovery_period: 1.0          # [s] wall, bring-up retry after a link/device error
-    gear_ratio: 2.4               # motor turns per flywheel turn
-    torque_constant: 0.0534       # [N*m/A], motor side
-    counts_per_revolution: 2000   # [counts/motor rev] = sim epos2.counts_per_revolution
     motor_direction: 1            # +1 | -1
     torque_reference: motor       # motor | flywheel (side of torque_limit; docs/fidelity.md)
     torque_limit: 0.5             # [N*m]
@@ -140,22 +141,16 @@
     impulse_limit: 0.059          # dzeta_lim [N*m*s] (paper Fig 11; 59 rad/s with the default inertias)
     hold_time: 0.1                # [s]
     release_delay: 0.08           # [s], <= hold_time, > servo close time
-    inertia_body: 0.003           # I_S [kg*m^2] = sim physics.body_inertia
-    inertia_flywheel: 0.0015      # I_R [kg*m^2] = sim physics.flywheel_inertia
     torque_reference: motor       # motor (T at the motor, x2.4 at the flywheel) | flywheel
-    gear_ratio: 2.4
     max_relative_speed: 187.0     # [rad/s]
     trigger: compensated          # compensated (brake ahead, impulse at the lock = limit) | plain
     # trigger compensated only (docs/control.md, "Compensated trigger"):
     servo_travel_time: 0.057      # [s] plate travel = sim servo 100 us * 0.18 deg/us / 315.8 deg/s
-    servo_frame_period: 0.02      # [s] = sim servo.frame_period; phase learnt from each lock
     servo_latency: 0.002          # [s] brake command sample -> servo (realtime ~1-2 ms; lockstep
                                   # lockstep_command_delay periods, 4 ms: a few ms off is harmless)
     encoder_delay: 0.0025         # [s] half the sim epos2.velocity_window
     torque_delay: 0.0025          # [s] setpoint sample -> torque (transport + 0.5 ms current loop)
     ramp_window: 0.015            # [s] least-squares ramp of omega_rel
-    servo_engage_us: 1600         # [us] = sim servo.engage_pulse_us
-    servo_release_us: 1500        # [us] = sim servo.release_pulse_us
     servo_link: topic             # topic: hw/servo/command | serial (Arduino line protocol)
     # servo_link serial only (docs/hardware.md; --hardware emulated sets the port):
     servo_port: /dev/ttyACM0      # Arduino serial port (prefer /dev/serial/by-id/...)

@@ -33,6 +33,7 @@ from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
 
+from robbit_common import robot
 from robbit_common.heartbeat import ChangeOrHeartbeat
 from robbit_common.params import RobbitNode, check_choices, declare, pending
 from robbit_common.polled import SAMPLE_READER_QOS
@@ -171,7 +172,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'inertia_body',
-            3e-3,
+            robot.BODY_INERTIA,
             'I_S, body moment of inertia about the CoM [kg*m^2]',
             low=1e-6,
             high=10.0,
@@ -179,7 +180,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'inertia_flywheel',
-            1.5e-3,
+            robot.FLYWHEEL_INERTIA,
             'I_R, flywheel moment of inertia [kg*m^2]',
             low=1e-6,
             high=10.0,
@@ -194,7 +195,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'gear_ratio',
-            2.4,
+            robot.GEAR_RATIO,
             'motor turns per flywheel turn (torque_reference motor)',
             low=0.1,
             high=100.0,
@@ -221,7 +222,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'servo_frame_period',
-            0.02,
+            robot.SERVO_FRAME_PERIOD,
             'compensated: the servo takes a new pulse width at frame boundaries this far apart '
             '[s] (20 ms; 0: at once); the frame phase is learnt from each lock',
             low=0.0,
@@ -274,7 +275,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'servo_engage_us',
-            1600,
+            robot.SERVO_ENGAGE_PULSE_US,
             'servo pulse width with the brake engaged [us]',
             low=PULSE_MIN_US,
             high=PULSE_MAX_US,
@@ -282,7 +283,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'servo_release_us',
-            1500,
+            robot.SERVO_RELEASE_PULSE_US,
             'servo pulse width with the brake released [us]',
             low=PULSE_MIN_US,
             high=PULSE_MAX_US,

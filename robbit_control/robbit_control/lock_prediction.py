@@ -38,6 +38,7 @@ from collections import deque
 from dataclasses import dataclass
 import math
 
+from robbit_common import robot
 from robbit_control.msi import CHARGING, MsiCycle, MsiOutput, MsiParams
 
 TRIGGERS = ('compensated', 'plain')
@@ -88,12 +89,12 @@ class CompensationParams:
     """
 
     servo_travel_time: float = 0.057
-    servo_frame_period: float = 0.02
+    servo_frame_period: float = robot.SERVO_FRAME_PERIOD
     servo_latency: float = 0.002
     encoder_delay: float = 0.0025
     torque_delay: float = 0.0025
     ramp_window: float = 0.015
-    inertia_flywheel: float = 1.5e-3
+    inertia_flywheel: float = robot.FLYWHEEL_INERTIA
 
     def __post_init__(self) -> None:
         for name in (

@@ -21,10 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
-GEAR_RATIO = 2.4  # motor turns per flywheel turn
-TORQUE_CONSTANT = 0.0534  # EC 60 flat 100 W, N·m/A, motor side (docs/hardware.md)
-# Quadrature counts per motor revolution: 500-line encoder x 4 (the sim's default encoder).
-COUNTS_PER_REVOLUTION = 2000
+from robbit_common.robot import COUNTS_PER_REVOLUTION, GEAR_RATIO, TORQUE_CONSTANT
+
 TORQUE_REFERENCES = ('flywheel', 'motor')
 
 

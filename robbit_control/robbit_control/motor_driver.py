@@ -23,6 +23,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from robbit_common.heartbeat import ChangeOrHeartbeat
 from robbit_common.params import RobbitNode, check_choices, declare, pending
 from robbit_common.published import CountedPublishers
+from robbit_common.robot import COUNTS_PER_REVOLUTION, GEAR_RATIO, TORQUE_CONSTANT
 from robbit_control.driver_main import run_driver, safe_steps
 from robbit_control.links import unused_parameters
 from robbit_control.motor import (
@@ -106,7 +107,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         declare(
             self,
             'gear_ratio',
-            2.4,
+            GEAR_RATIO,
             'motor turns per flywheel turn',
             low=0.1,
             high=100.0,
@@ -115,7 +116,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         declare(
             self,
             'torque_constant',
-            0.0534,
+            TORQUE_CONSTANT,
             'motor torque constant k_T [N*m/A], motor side',
             low=1e-4,
             high=10.0,
@@ -124,7 +125,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         declare(
             self,
             'counts_per_revolution',
-            2000,
+            COUNTS_PER_REVOLUTION,
             'encoder counts per motor revolution (quadrature)',
             low=1,
             high=10_000_000,

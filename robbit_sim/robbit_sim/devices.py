@@ -19,6 +19,8 @@ import math
 
 import numpy as np
 
+from robbit_common import robot
+
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 
 # CiA 402 statuswords the EPOS2 emulator uses (docs/hardware.md, recommended concrete words)
@@ -26,17 +28,19 @@ STATUSWORD_SWITCH_ON_DISABLED = 0x0140
 STATUSWORD_OPERATION_ENABLED = 0x0137
 
 
-def motor_rpm(flywheel_velocity: float, gear_ratio: float = 2.4) -> float:
+def motor_rpm(flywheel_velocity: float, gear_ratio: float = robot.GEAR_RATIO) -> float:
     """Motor shaft speed [rpm] for a flywheel speed relative to the body [rad/s]."""
     return flywheel_velocity * gear_ratio * RPM_PER_RAD_S
 
 
-def flywheel_velocity(velocity_rpm: float, gear_ratio: float = 2.4) -> float:
+def flywheel_velocity(velocity_rpm: float, gear_ratio: float = robot.GEAR_RATIO) -> float:
     """Flywheel speed relative to the body [rad/s] from the motor shaft speed [rpm]."""
     return velocity_rpm / (gear_ratio * RPM_PER_RAD_S)
 
 
-def encoder_counts(theta: float, counts_per_revolution: int, gear_ratio: float = 2.4) -> int:
+def encoder_counts(
+    theta: float, counts_per_revolution: int, gear_ratio: float = robot.GEAR_RATIO
+) -> int:
     """Motor encoder position [counts] for the flywheel angle relative to the body θ [rad].
 
     An incremental encoder reports whole counts: floor of θ · gear_ratio · cpr / 2π.
@@ -67,13 +71,13 @@ class Epos2Model:
 
     def __init__(
         self,
-        torque_constant: float = 0.0534,
-        gear_ratio: float = 2.4,
+        torque_constant: float = robot.TORQUE_CONSTANT,
+        gear_ratio: float = robot.GEAR_RATIO,
         current_limit_ma: float = 5000.0,
         current_time_constant: float = 0.5e-3,
         current_slew_rate: float | None = None,
         max_speed_rpm: float | None = 4300.0,
-        counts_per_revolution: int = 2000,
+        counts_per_revolution: int = robot.COUNTS_PER_REVOLUTION,
         velocity_window: float = 5e-3,
         sample_period: float = 1e-3,
         current_noise_ma: float = 0.0,
@@ -238,13 +242,13 @@ class ServoModel(PlatePosition):
 
     def __init__(
         self,
-        release_pulse_us: float = 1500.0,
-        engage_pulse_us: float = 1600.0,
+        release_pulse_us: float = float(robot.SERVO_RELEASE_PULSE_US),
+        engage_pulse_us: float = float(robot.SERVO_ENGAGE_PULSE_US),
         pulse_min_us: float = 1000.0,
         pulse_max_us: float = 2000.0,
         degrees_per_us: float = 0.18,
         speed_deg_per_s: float = 60.0 / 0.19,
-        frame_period: float = 0.02,
+        frame_period: float = robot.SERVO_FRAME_PERIOD,
     ) -> None:
         if not pulse_min_us < pulse_max_us:
             raise ValueError('need pulse_min_us < pulse_max_us')

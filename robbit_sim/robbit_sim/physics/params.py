@@ -1,5 +1,7 @@
 """Physical parameters of Robbit (paper Table I) and the modelling choices the paper leaves open.
 
+The Table I values are ``robbit_common.robot``'s (the one source the drivers' defaults read too).
+
 All values are SI: metres, kilograms, kg·m², seconds, m/s², N·m on the flywheel side of the gear.
 The dataclass is frozen and validated on construction, so a `RobotParams` that exists is usable.
 """
@@ -11,6 +13,8 @@ import dataclasses
 from dataclasses import dataclass
 import math
 from typing import Any
+
+from robbit_common import robot
 
 from .shape import parse_shape
 
@@ -42,15 +46,15 @@ class RobotParams:
     of `brake_pins` pins reaches it (see docs/model.md).
     """
 
-    radius: float = 0.2
-    eccentricity: float = 0.1
-    body_mass: float = 0.974
-    flywheel_mass: float = 0.431
-    body_inertia: float = 3e-3
-    flywheel_inertia: float = 1.5e-3
-    gravity: float = 9.81
+    radius: float = robot.RADIUS
+    eccentricity: float = robot.ECCENTRICITY
+    body_mass: float = robot.BODY_MASS
+    flywheel_mass: float = robot.FLYWHEEL_MASS
+    body_inertia: float = robot.BODY_INERTIA
+    flywheel_inertia: float = robot.FLYWHEEL_INERTIA
+    gravity: float = robot.GRAVITY
     friction: float = 1.0
-    gear_ratio: float = 2.4
+    gear_ratio: float = robot.GEAR_RATIO
     dt: float = 2e-4
     mass_model: str = 'total'
     brake_model: str = 'ideal'
