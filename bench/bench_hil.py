@@ -21,16 +21,14 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import os
 import pathlib
 import statistics
-import subprocess
 import sys
 
+from stack_runs import LOCK_GAIN as GAIN
+from stack_runs import stack_row, write_rows
 import yaml
-
-GAIN = 3e-3 * 1.5e-3 / (3e-3 + 1.5e-3)  # I_S*I_R/(I_S+I_R), robbit.yaml inertias [kg*m^2]
 
 
 def config_limit() -> float:
@@ -104,22 +102,6 @@ def analyse_bag(bag: pathlib.Path, limit: float, gain: float = GAIN) -> dict:
     }
 
 
-def run_stack(out: pathlib.Path, name: str, hardware: str, duration: float) -> dict:
-    cmd = [
-        'robbit-stack',
-        '--hardware', hardware,
-        '--duration', str(duration),
-        '--runs-dir', str(out),
-        '--name', name,
-        '--summary-json', str(out / f'{name}.json'),
-    ]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=duration * 10 + 120)
-    if proc.returncode != 0:
-        sys.exit(f'{name}: stack failed ({proc.returncode}):\n{proc.stdout[-2000:]}')
-    summary = json.loads((out / f'{name}.json').read_text())
-    return summary
-
-
 def fmt(d: dict, scale: float = 100.0, unit: str = '%') -> str:
     if d['n'] == 0:
         return 'n/a'
@@ -141,14 +123,14 @@ def main() -> None:
     for i in range(args.repeat):
         for hardware in ('sim', 'emulated'):
             name = f'{hardware}{i}'
-            summary = run_stack(args.out, name, hardware, args.duration)
-            result = analyse_bag(args.out / f'{name}.mcap', limit)
-            result.update(
+            result = stack_row(
+                args.out,
+                name,
+                args.duration,
+                ['--hardware', hardware],
+                args.duration * 10 + 120,
+                lambda bag: analyse_bag(bag, limit),
                 hardware=hardware,
-                hops=summary['hops'],
-                distance=summary['distance'],
-                sim_time=summary['sim_time'],
-                rtf=summary['realtime_factor'],
             )
             rows.append(result)
             link = 'topic ' if hardware == 'sim' else 'serial'
@@ -164,8 +146,7 @@ def main() -> None:
                 f'{result["cycle_rate_median"]:.0f}/s',
                 flush=True,
             )
-    (args.out / 'bench_hil.json').write_text(json.dumps(rows, indent=2))
-    print(f'rows: {args.out / "bench_hil.json"}')
+    write_rows(args.out, 'bench_hil', rows)
 
 
 if __name__ == '__main__':

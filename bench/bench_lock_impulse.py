@@ -24,14 +24,15 @@ contract's command delay of DELAY periods, for both torque readings (a few secon
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import pathlib
 import statistics
-import subprocess
 import sys
 
 import numpy as np
+from stack_runs import LOCK_GAIN, stack_row, write_rows
+
+from robbit_common.robot import GEAR_RATIO, TORQUE_CONSTANT
 
 SKIP_HOPS = 2
 
@@ -78,7 +79,9 @@ def summarise(locks: dict, limit: float) -> dict:
     }
 
 
-def emulate(trigger, reference, delay, duration, limit, torque=0.16, gear=2.4, kt=0.0534):
+def emulate(
+    trigger, reference, delay, duration, limit, torque=0.16, gear=GEAR_RATIO, kt=TORQUE_CONSTANT
+):
     """Lock impulse errors of a ROS-free lockstep loop: the controller answers sample k and
     its current and pulse apply at boundary k + delay, as sim_node's lockstep pacing."""
     import collections
@@ -116,24 +119,13 @@ def emulate(trigger, reference, delay, duration, limit, torque=0.16, gear=2.4, k
     return errors, hops
 
 
-def run_stack(out, name, pacing, trigger, duration, params) -> dict:
-    cmd = [
-        'robbit-stack',
-        '--duration', str(duration),
-        '--pacing', pacing,
-        '--runs-dir', str(out),
-        '--name', name,
-        '--summary-json', str(out / f'{name}.json'),
-        '-p', 'sim_node:state_publish_rate:=1000.0',
-    ]  # fmt: skip
+def stack_args(pacing, trigger, params) -> list[str]:
+    args = ['--pacing', pacing, '-p', 'sim_node:state_publish_rate:=1000.0']
     if trigger != 'default':
-        cmd += ['-p', f'brake_trigger:trigger:={trigger}']
+        args += ['-p', f'brake_trigger:trigger:={trigger}']
     for p in params:
-        cmd += ['-p', p]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=duration * 20 + 120)
-    if proc.returncode != 0:
-        sys.exit(f'{name}: stack failed ({proc.returncode}):\n{proc.stdout[-3000:]}')
-    return json.loads((out / f'{name}.json').read_text())
+        args += ['-p', p]
+    return args
 
 
 def main() -> None:
@@ -145,7 +137,7 @@ def main() -> None:
     )
     parser.add_argument('-p', '--param', action='append', default=[], help='NODE:NAME:=VALUE')
     parser.add_argument('--limit', type=float, default=0.059, help='impulse_limit [N*m*s]')
-    parser.add_argument('--gain', type=float, default=3e-3 * 1.5e-3 / 4.5e-3, help='[kg*m^2]')
+    parser.add_argument('--gain', type=float, default=LOCK_GAIN, help='[kg*m^2]')
     parser.add_argument('--out', type=pathlib.Path, default=pathlib.Path('/tmp/bench_lock'))
     parser.add_argument('--emulate', type=int, nargs='+', metavar='DELAY', help='no ROS')
     args = parser.parse_args()
@@ -172,14 +164,15 @@ def main() -> None:
     for pacing in args.pacing:
         for trigger in args.trigger:
             name = f'{pacing}_{trigger}'
-            summary = run_stack(args.out, name, pacing, trigger, args.duration, args.param)
-            result = summarise(lock_impulses(args.out / f'{name}.mcap', args.gain), args.limit)
-            result.update(
+            result = stack_row(
+                args.out,
+                name,
+                args.duration,
+                stack_args(pacing, trigger, args.param),
+                args.duration * 20 + 120,
+                lambda bag: summarise(lock_impulses(bag, args.gain), args.limit),
                 pacing=pacing,
                 trigger=trigger,
-                hops=summary['hops'],
-                distance=summary['distance'],
-                rtf=summary['realtime_factor'],
             )
             rows.append(result)
             if result['n'] == 0:
@@ -194,8 +187,7 @@ def main() -> None:
                 f'{result["hops"]} hops, {result["distance"]:.2f} m, RTF {result["rtf"]:.2f}',
                 flush=True,
             )
-    (args.out / 'bench_lock_impulse.json').write_text(json.dumps(rows, indent=2))
-    print(f'rows: {args.out / "bench_lock_impulse.json"}')
+    write_rows(args.out, 'bench_lock_impulse', rows)
 
 
 if __name__ == '__main__':
