@@ -137,6 +137,23 @@ class TestNode:
             f'{count} publisher(s) on {subscription.topic_name}',
         )
 
+    def lockstep_sample(self, clock, publisher, msg, t: float, answers: dict, what: str):
+        """/clock to ``t`` [s] and the sample ``msg``, then spin until ``answers`` (keyed by the
+        stamp in s, rounded to 1 µs) holds the node's answer to it, which is returned. Sent up
+        to 5 times: a best-effort sample may be lost."""
+        from rosgraph_msgs.msg import Clock
+
+        key = round(t, 6)
+        for _attempt in range(5):
+            clock.publish(Clock(clock=to_time(t)))
+            publisher.publish(msg)
+            try:
+                self.spin_until(lambda: key in answers, timeout=1.0, what=f'{what} for {t} s')
+                return answers[key]
+            except AssertionError:
+                continue
+        raise AssertionError(f'no {what} answered the sample at {t} s')
+
     def close(self):
         self.executor.shutdown()
         self.node.destroy_node()

@@ -12,11 +12,7 @@ from __future__ import annotations
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.qos import (
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
+from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
@@ -33,7 +29,6 @@ I_S, I_R = 3e-3, 1.5e-3
 GAIN = I_S * I_R / (I_S + I_R)  # eqs 8-9, computed here independently of the node
 TORQUE, LIMIT, HOLD, RELEASE = 0.16, 0.058, 0.1, 0.08
 ENGAGE_US, RELEASE_US = 1600, 1500
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class Rig:
@@ -51,10 +46,20 @@ class Rig:
         self.events: list[BrakeEvent] = []
         self.subs = [
             node.create_subscription(
-                MotorCommand, 'motor/torque_setpoint', self._setpoint, RELIABLE
+                MotorCommand,
+                'motor/torque_setpoint',
+                self._setpoint,
+                contract_qos('motor/torque_setpoint', 10),
             ),
-            node.create_subscription(BrakeCommand, 'brake/command', self._brake, RELIABLE),
-            node.create_subscription(HwServoCommand, 'hw/servo/command', self._servo, RELIABLE),
+            node.create_subscription(
+                BrakeCommand, 'brake/command', self._brake, contract_qos('brake/command', 10)
+            ),
+            node.create_subscription(
+                HwServoCommand,
+                'hw/servo/command',
+                self._servo,
+                contract_qos('hw/servo/command', 10),
+            ),
             node.create_subscription(
                 BrakeEvent,
                 'brake/events',
@@ -88,21 +93,12 @@ class Rig:
 
     def step(self, t: float, omega: float) -> float:
         """Clock to t, one encoder sample (ω_rel), wait for its setpoint; returns the torque."""
-        key = round(t, 6)
         msg = EncoderState()
         msg.header.stamp = to_time(t)
         msg.velocity = omega
-        for _attempt in range(5):
-            self.tick(t)
-            self.encoder.publish(msg)
-            try:
-                self.tn.spin_until(
-                    lambda: key in self.setpoints, timeout=1.0, what=f'setpoint for sample {t}'
-                )
-                return self.setpoints[key]
-            except AssertionError:
-                continue
-        raise AssertionError(f'no torque setpoint answered the encoder sample at {t} s')
+        return self.tn.lockstep_sample(
+            self.clock, self.encoder, msg, t, self.setpoints, 'torque setpoint'
+        )
 
     def call(self, client, request):
         future = client.call_async(request)

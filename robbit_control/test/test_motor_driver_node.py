@@ -10,9 +10,10 @@ from __future__ import annotations
 import math
 
 import pytest
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 
+from robbit_common.qos import contract_qos
 from robbit_common.testing import NS_ARGS, seconds, to_time
 from robbit_msgs.msg import EncoderState, HwMotorCommand, HwMotorFeedback, MotorCommand, MotorState
 
@@ -21,7 +22,6 @@ pytestmark = pytest.mark.ros
 DT = 1e-3
 T0 = 50.0
 GEAR, KT, CPR = 2.4, 0.0534, 2000
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class Rig:
@@ -32,7 +32,9 @@ class Rig:
         self.feedback = node.create_publisher(
             HwMotorFeedback, 'hw/motor/feedback', qos_profile_sensor_data
         )
-        self.setpoint = node.create_publisher(MotorCommand, 'motor/torque_setpoint', RELIABLE)
+        self.setpoint = node.create_publisher(
+            MotorCommand, 'motor/torque_setpoint', contract_qos('motor/torque_setpoint', 10)
+        )
         self.commands: list[tuple[float, int]] = []
         self.encoders: dict[float, EncoderState] = {}
         self.states: list[MotorState] = []
@@ -41,7 +43,7 @@ class Rig:
                 HwMotorCommand,
                 'hw/motor/command',
                 lambda m: self.commands.append((seconds(m.header.stamp), m.current_ma)),
-                RELIABLE,
+                contract_qos('hw/motor/command', 10),
             ),
             node.create_subscription(
                 EncoderState,
@@ -62,20 +64,13 @@ class Rig:
     def step(self, counts=0, rpm=0, current_ma=0, statusword=0x0137):
         """Advance the clock one DT with one feedback sample; returns its encoder sample."""
         self.t += DT
-        key = round(self.t, 6)
         msg = HwMotorFeedback()
         msg.header.stamp = to_time(self.t)
         msg.position_counts, msg.velocity_rpm = counts, rpm
         msg.current_ma, msg.statusword = current_ma, statusword
-        for _attempt in range(5):
-            self.clock.publish(Clock(clock=to_time(self.t)))
-            self.feedback.publish(msg)
-            try:
-                self.tn.spin_until(lambda: key in self.encoders, timeout=1.0, what='encoder')
-                return self.encoders[key]
-            except AssertionError:
-                continue
-        raise AssertionError(f'no encoder sample for the feedback at {self.t} s')
+        return self.tn.lockstep_sample(
+            self.clock, self.feedback, msg, self.t, self.encoders, 'encoder sample'
+        )
 
     def send(self, torque):
         """A setpoint at the current sim time; returns the hw command it produced."""
