@@ -25,10 +25,35 @@ def prefer_io_threads() -> None:
 
 
 class SerialPortOwner:
-    """The port-holding half of a serial client: ``self._serial`` (None while closed),
-    ``close()`` that never raises, ``is_open`` and ``with client:`` (open, then close)."""
+    """The port-holding half of a serial client: ``port`` (a device path or a pyserial URL:
+    ``socket://``, ``spy://``, ``loop://``), ``baud``, ``self._serial`` (None while closed),
+    ``_open_port()``, ``close()`` that never raises, ``is_open`` and ``with client:`` (open,
+    then close). ``serial_factory`` replaces ``serial.serial_for_url`` (tests only)."""
 
     _serial = None  # the subclass's open() sets it
+
+    def __init__(self, port: str, baud: int, serial_factory=None) -> None:
+        self.port = port
+        self.baud = baud
+        self._factory = serial_factory or serial.serial_for_url
+        self._serial = None
+
+    def _open_port(self, error: type[Exception], device: str, **settings):
+        """A new 8N1 port without flow control (``settings``: pyserial's timeouts); ``error``
+        naming the ``device`` when it cannot be opened."""
+        try:
+            return self._factory(
+                self.port,
+                baudrate=self.baud,
+                bytesize=8,
+                parity='N',
+                stopbits=1,
+                xonxoff=False,
+                rtscts=False,
+                **settings,
+            )
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise error(f'cannot open {device} port {self.port}: {exc}') from exc
 
     def close(self) -> None:
         ser, self._serial = self._serial, None

@@ -14,8 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 import time
 
-import serial
-
 from robbit_control.serial_port import PORT_ERRORS, SerialPortOwner
 from robbit_protocols.servo_line import SEQ_MODULO, Err, Ok, Ready, format_command, parse_reply
 
@@ -61,7 +59,8 @@ class ServoLinkStats:
 
 
 class ServoClient(SerialPortOwner):
-    """The Arduino brake servo over a serial port (device path or pyserial URL).
+    """The Arduino brake servo over a serial port (``port``, ``baud``, ``serial_factory``: see
+    :class:`SerialPortOwner`).
 
     ``reply_timeout`` per command try [s]; ``retries`` extra tries; ``ready_timeout`` for the
     boot banner after the open-reset [s] (an Uno with Optiboot takes about 0.5 s).
@@ -77,8 +76,7 @@ class ServoClient(SerialPortOwner):
         poll: float = 0.005,
         serial_factory=None,
     ) -> None:
-        self.port = port
-        self.baud = baud
+        super().__init__(port, baud, serial_factory)
         self.reply_timeout = reply_timeout
         self.retries = retries
         self.ready_timeout = ready_timeout
@@ -86,8 +84,6 @@ class ServoClient(SerialPortOwner):
         self.ready: Ready | None = None
         self.last_reply: ServoReply | None = None
         self.stats = ServoLinkStats()
-        self._factory = serial_factory or serial.serial_for_url
-        self._serial = None
         self._buffer = bytearray()
         self._seq = 0
 
@@ -98,17 +94,9 @@ class ServoClient(SerialPortOwner):
         Returns the banner, or None for a board that did not reset but answers pings.
         """
         self.close()
-        try:
-            self._serial = self._factory(
-                self.port,
-                baudrate=self.baud,
-                timeout=self.poll,
-                write_timeout=1.0,
-                xonxoff=False,
-                rtscts=False,
-            )
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise ServoPortError(f'cannot open servo port {self.port}: {exc}') from exc
+        self._serial = self._open_port(
+            ServoPortError, 'servo', timeout=self.poll, write_timeout=1.0
+        )
         self._buffer.clear()
         self.ready = None
         deadline = time.monotonic() + self.ready_timeout

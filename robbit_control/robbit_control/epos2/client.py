@@ -17,8 +17,6 @@ from dataclasses import dataclass, field
 import threading
 import time
 
-import serial
-
 from robbit_control.serial_port import PORT_ERRORS, SerialPortOwner
 from robbit_protocols.epos2 import framing
 from robbit_protocols.epos2.framing import ANSWER_OPCODE, FRAMING_V1, FRAMING_V2, NEG_ACK, OK_ACK
@@ -83,10 +81,9 @@ class LinkStats:
 class Epos2Client(SerialPortOwner):
     """ReadObject / WriteObject over a serial port.
 
-    ``port`` is a device path or a pyserial URL (``socket://``, ``spy://``, ``loop://``).
+    ``port``, ``baud``, ``serial_factory``: see :class:`SerialPortOwner`.
     ``timeout`` bounds every wait for a byte or for the rest of a frame [s]; ``retries`` is
-    the number of extra attempts per transaction.  ``serial_factory`` replaces
-    ``serial.serial_for_url`` (tests only).
+    the number of extra attempts per transaction.
     """
 
     def __init__(
@@ -103,8 +100,7 @@ class Epos2Client(SerialPortOwner):
     ) -> None:
         if framing_name not in framing.FRAMINGS:
             raise ValueError(f'framing must be one of {framing.FRAMINGS}, not {framing_name!r}')
-        self.port = port
-        self.baud = baud
+        super().__init__(port, baud, serial_factory)
         self.node_id = node_id
         self.framing = framing_name
         self.timeout = timeout
@@ -113,8 +109,6 @@ class Epos2Client(SerialPortOwner):
         self.busy_delay = busy_delay
         self.stats = LinkStats()
         self.last_latency = 0.0
-        self._factory = serial_factory or serial.serial_for_url
-        self._serial = None
         self._lock = threading.RLock()
 
     # ------------------------------------------------------------------ port
@@ -122,20 +116,9 @@ class Epos2Client(SerialPortOwner):
         with self._lock:
             if self._serial is not None:
                 return
-            try:
-                ser = self._factory(
-                    self.port,
-                    baudrate=self.baud,
-                    bytesize=8,
-                    parity='N',
-                    stopbits=1,
-                    xonxoff=False,
-                    rtscts=False,
-                    timeout=self.timeout,
-                    write_timeout=self.timeout,
-                )
-            except (serial.SerialException, OSError, ValueError) as exc:
-                raise Epos2LinkError(f'cannot open EPOS2 port {self.port}: {exc}') from exc
+            ser = self._open_port(
+                Epos2LinkError, 'EPOS2', timeout=self.timeout, write_timeout=self.timeout
+            )
             # real ttyS/ttyUSB only; a pty refuses with ValueError (docs/hardware.md)
             with contextlib.suppress(ValueError, OSError, AttributeError, NotImplementedError):
                 ser.set_low_latency_mode(True)
