@@ -46,6 +46,7 @@ from robbit_analysis.theory.cube import (
     cube_impulse_per_distance,
     cube_lever,
 )
+from robbit_common import robot
 
 DEFAULT_WINDOW = 10.0  # [s]
 GAIT_TOLERANCE = 0.02  # relative stride tolerance of the gait classes
@@ -59,11 +60,11 @@ RESET_SPEED = 2.0  # [m/s] ...is a ~/reset, not travel (the robot rolls < 1 m/s)
 class CubeParams:
     """The robot parameters eq 21 needs (paper Table I defaults, mass_model 'total')."""
 
-    radius: float = 0.2
-    eccentricity: float = 0.1
-    mass: float = 0.974 + 0.431
-    body_inertia: float = 3e-3
-    gravity: float = 9.81
+    radius: float = robot.RADIUS
+    eccentricity: float = robot.ECCENTRICITY
+    mass: float = robot.BODY_MASS + robot.FLYWHEEL_MASS
+    body_inertia: float = robot.BODY_INERTIA
+    gravity: float = robot.GRAVITY
 
     @classmethod
     def from_run_parameters(cls, parameters: dict) -> CubeParams:
@@ -83,8 +84,8 @@ class CubeParams:
         for key in ('radius', 'eccentricity', 'body_inertia', 'gravity'):
             if isinstance(found.get(key), int | float) and not isinstance(found[key], bool):
                 values[key] = float(found[key])
-        body = found.get('body_mass', 0.974)
-        flywheel = found.get('flywheel_mass', 0.431)
+        body = found.get('body_mass', robot.BODY_MASS)
+        flywheel = found.get('flywheel_mass', robot.FLYWHEEL_MASS)
         if isinstance(body, int | float) and isinstance(flywheel, int | float):
             values['mass'] = float(body) + (
                 0.0 if found.get('mass_model') == 'body' else float(flywheel)
@@ -210,6 +211,41 @@ def segments_of(t, x, starts) -> list[dict]:
     ]
 
 
+@dataclass(frozen=True)
+class WindowFigures:
+    """The figures of one window that every gait summary shares (SI units; NaN where undefined)."""
+
+    speed: float  # [m/s]
+    impulse_per_distance: float  # [N·m·s/m]
+    hop_frequency: float  # [Hz]
+    period: float  # [s]
+    gait: str
+    hops: int
+    impulse: float  # [N·m·s]
+
+
+def window_figures(distance: float, covered: float, impulses, strides) -> WindowFigures:
+    """Speed, dζ/x, hop frequency, period and gait of one window (docs/analysis.md).
+
+    :param distance: Δx of the CoM in the window [m]
+    :param covered: the window's length [s], > 0
+    :param impulses: dζ of the brakes in the window [N·m·s]
+    :param strides: brake-to-brake intervals of the window [s] (the gait's last GAIT_STRIDES)
+    """
+    impulses = np.asarray(impulses, dtype=float)
+    strides = np.asarray(strides, dtype=float)
+    impulse = float(np.sum(impulses))
+    return WindowFigures(
+        speed=distance / covered,
+        impulse_per_distance=impulse / distance if distance != 0 else math.nan,
+        hop_frequency=len(impulses) / covered,
+        period=float(np.mean(strides)) if len(strides) else math.nan,
+        gait=classify_gait(strides[-GAIT_STRIDES:]),
+        hops=len(impulses),
+        impulse=impulse,
+    )
+
+
 def _interp(t, values, at):
     return float(np.interp(at, t, values))
 
@@ -266,20 +302,17 @@ def compute_gait_figures(
         return figures
     dx = _interp(t, x, end) - _interp(t, x, w_start)
     in_window = (brake_t > w_start) & (brake_t <= end)
-    figures.distance = dx
-    figures.speed = dx / covered
-    figures.hops = int(np.count_nonzero(in_window))
-    figures.impulse = float(np.sum(brake_impulse[in_window]))
-    figures.impulse_per_distance = figures.impulse / dx if dx != 0 else math.nan
-    figures.hop_frequency = figures.hops / covered
-
     window_strides = np.diff(brake_t[in_window])
     if len(starts):  # a stride across a reset is no stride of the gait
         reset_t = t[starts]
         crossing = np.searchsorted(reset_t, brake_t[in_window], side='left')
         window_strides = window_strides[np.diff(crossing) == 0]
+    core = window_figures(dx, covered, brake_impulse[in_window], window_strides)
+    figures.distance = dx
+    for name in ('speed', 'impulse_per_distance', 'hop_frequency', 'period', 'gait', 'hops'):
+        setattr(figures, name, getattr(core, name))
+    figures.impulse = core.impulse
     if len(window_strides):
-        figures.period = float(np.mean(window_strides))
         figures.strides = StrideStats(
             count=len(window_strides),
             mean=figures.period,
@@ -288,7 +321,6 @@ def compute_gait_figures(
             max=float(np.max(window_strides)),
             cv=float(np.std(window_strides) / figures.period) if figures.period else math.nan,
         )
-    figures.gait = classify_gait(window_strides[-GAIT_STRIDES:])
     all_strides = np.diff(brake_t)
     if figures.gait in ('period-1', 'period-2'):
         first = steady_tail(all_strides, figures.gait)
@@ -341,13 +373,6 @@ def flight_fraction(
             gap -= cube.radius
             return float(np.mean(gap > CONTACT_GAP))
     return math.nan
-
-
-def planar_from_pose(px, pz, qy, qw):
-    """design.md §4 mocap map inverted: x = position.x, y = position.z, φ = −(rotation about y)."""
-    phi = -2.0 * np.arctan2(np.asarray(qy, dtype=float), np.asarray(qw, dtype=float))
-    phi = (phi + np.pi) % (2 * np.pi) - np.pi
-    return np.asarray(px, dtype=float), np.asarray(pz, dtype=float), phi
 
 
 def cycle_segments(t, values: dict, brake_t, first: int = 0, count: int = 10, step: int = 1):

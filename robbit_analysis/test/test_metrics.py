@@ -11,8 +11,8 @@ from robbit_analysis.metrics import (
     compute_gait_figures,
     cycle_segments,
     flight_fraction,
-    planar_from_pose,
     steady_tail,
+    window_figures,
 )
 from robbit_analysis.theory.cube import cube_line_for
 
@@ -25,6 +25,20 @@ def test_gait_classes_with_the_2_percent_tolerance():
     assert classify_gait([0.3, 0.25, 0.41, 0.28, 0.35]) == 'irregular'
     assert classify_gait([0.3, 0.3]) == 'none'
     assert classify_gait([]) == 'none'
+    # (the sweep's cases, from test_sweep when the sweep had its own copy of the figures)
+    assert classify_gait([0.2, 0.4] * 4) == 'period-2'
+    assert classify_gait([0.2, 0.3, 0.5, 0.25, 0.41, 0.33]) == 'irregular'
+
+
+def test_window_figures_are_the_definitions():
+    core = window_figures(2.0, 4.0, [0.05] * 8, [0.5] * 7)
+    assert core.speed == 0.5 and core.hop_frequency == 2.0 and core.hops == 8
+    assert core.impulse == pytest.approx(0.4)
+    assert core.impulse_per_distance == pytest.approx(0.2)
+    assert core.period == 0.5 and core.gait == 'period-1'
+    still = window_figures(0.0, 4.0, [], [])
+    assert still.speed == 0.0 and math.isnan(still.impulse_per_distance)
+    assert math.isnan(still.period) and still.gait == 'none' and still.hops == 0
 
 
 def test_steady_tail_finds_the_end_of_the_transient():
@@ -103,13 +117,6 @@ def test_flight_fraction_from_contact_flags_and_from_the_mocap_gap():
     phi = 0.2 * np.sin(t)
     y = cube.radius - cube.eccentricity * np.cos(phi) + np.where(contact, 0.0, 0.01)
     assert flight_fraction(0.0, 10.0, t=t, y=y, phi=phi) == pytest.approx(0.2, abs=1e-3)
-
-
-def test_planar_from_pose_inverts_the_design_map():
-    phi = np.array([-2.5, -0.4, 0.0, 0.7, 3.0])
-    x, y, back = planar_from_pose([1, 2, 3, 4, 5], [0.1] * 5, np.sin(-phi / 2), np.cos(-phi / 2))
-    assert back == pytest.approx(phi)
-    assert list(x) == [1, 2, 3, 4, 5] and list(y) == [0.1] * 5
 
 
 def test_cycle_segments_go_from_brake_to_brake():

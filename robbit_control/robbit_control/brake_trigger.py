@@ -31,12 +31,9 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
-from rclpy.qos import (
-    QoSProfile,
-    ReliabilityPolicy,
-)
 from std_srvs.srv import SetBool
 
+from robbit_common import robot
 from robbit_common.heartbeat import ChangeOrHeartbeat
 from robbit_common.params import RobbitNode, check_choices, declare, pending
 from robbit_common.polled import SAMPLE_READER_QOS
@@ -59,9 +56,10 @@ from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
 STALE_BRAKE_STATES = ('release', 'engage')
 MIN_PULSE_SEPARATION_US = 20
-# Reliable; the writer keeps 100 samples until every reader acked them, so a reader that takes
-# in batches (the recorder) gets every command even at 1 kHz (lockstep).
-COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+# The contract's QoS (reliable); the writer keeps 100 samples until every reader acked them, so
+# a reader that takes in batches (the recorder) gets every command even at 1 kHz (lockstep).
+SETPOINT_QOS = contract_qos('motor/torque_setpoint', 100)
+BRAKE_QOS = contract_qos('brake/command', 100)
 EVENT_QOS = contract_qos('brake/events', 100)
 CYCLE_PARAMETERS = frozenset(
     (
@@ -108,8 +106,10 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self._brake_msg = BrakeCommand()
         self._setpoint_due = ChangeOrHeartbeat(self.get_parameter('setpoint_heartbeat').value)
 
-        self.torque_pub = self.create_publisher(MotorCommand, 'motor/torque_setpoint', COMMAND_QOS)
-        self.brake_pub = self.create_publisher(BrakeCommand, 'brake/command', COMMAND_QOS)
+        self.torque_pub = self.create_publisher(
+            MotorCommand, 'motor/torque_setpoint', SETPOINT_QOS
+        )
+        self.brake_pub = self.create_publisher(BrakeCommand, 'brake/command', BRAKE_QOS)
         self.event_pub = self.create_publisher(BrakeEvent, 'brake/events', EVENT_QOS)
         value = self.get_parameter
         self.accept_unused_parameters(
@@ -172,7 +172,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'inertia_body',
-            3e-3,
+            robot.BODY_INERTIA,
             'I_S, body moment of inertia about the CoM [kg*m^2]',
             low=1e-6,
             high=10.0,
@@ -180,7 +180,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'inertia_flywheel',
-            1.5e-3,
+            robot.FLYWHEEL_INERTIA,
             'I_R, flywheel moment of inertia [kg*m^2]',
             low=1e-6,
             high=10.0,
@@ -195,7 +195,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'gear_ratio',
-            2.4,
+            robot.GEAR_RATIO,
             'motor turns per flywheel turn (torque_reference motor)',
             low=0.1,
             high=100.0,
@@ -222,7 +222,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'servo_frame_period',
-            0.02,
+            robot.SERVO_FRAME_PERIOD,
             'compensated: the servo takes a new pulse width at frame boundaries this far apart '
             '[s] (20 ms; 0: at once); the frame phase is learnt from each lock',
             low=0.0,
@@ -275,7 +275,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'servo_engage_us',
-            1600,
+            robot.SERVO_ENGAGE_PULSE_US,
             'servo pulse width with the brake engaged [us]',
             low=PULSE_MIN_US,
             high=PULSE_MAX_US,
@@ -283,7 +283,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'servo_release_us',
-            1500,
+            robot.SERVO_RELEASE_PULSE_US,
             'servo pulse width with the brake released [us]',
             low=PULSE_MIN_US,
             high=PULSE_MAX_US,
