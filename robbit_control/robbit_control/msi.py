@@ -18,6 +18,14 @@ States per robot: CHARGING (torque T, brake released) → HOLD (torque 0, brake 
 ``release_delay`` after the trigger, released afterwards) → CHARGING once ``hold_time`` has
 passed since the trigger.
 
+A brake that did not take the impulse (the estimate is still at or above the limit when the
+hold ends: the lock failed, or the flywheel was driven past the limit meanwhile) is a *missed
+lock*. Firing again at once would repeat it: the plate, sent back at ``release_delay``, is not out
+of the pins' path yet when the next engage comes, and the robot would sit there braking every
+``hold_time`` for ever (issue 13, seen after a graph stall). The robot is DISCHARGING instead
+(torque −T, brake released) until the estimate is below half the limit, then CHARGING: the next
+brake comes a charge later, with the plate back out, and transfers dζ_lim.
+
 A fresh stance (after :meth:`MsiCycle.reset`: a stale encoder, ``~/enable``) whose first sample
 is already at or above the limit does not brake at once: the flywheel was charged past the limit
 while nobody watched, and that lock would throw an unknown, larger impulse. It is DISCHARGING
@@ -36,7 +44,9 @@ import numpy as np
 
 CHARGING = 0
 HOLD = 1
-DISCHARGING = 2  # a fresh stance found the flywheel past the limit: torque -T until below it
+DISCHARGING = 2  # the flywheel past the limit (fresh stance, missed lock): torque -T until below
+# A missed lock discharges to this share of the limit before charging again (see above).
+MISSED_RESUME = 0.5
 # Time comparisons allow 1 ns: stamps are integer nanoseconds, and t - t_trigger of two
 # stamped float times can land a rounding error short of an exact 0.05 s.
 TIME_EPS = 1e-9
@@ -124,7 +134,8 @@ class MsiOutput:
     torque [N·m] to command now; brake: engage command level (True = engaged); triggered: the
     brake fired at this update; impulse: dζ estimate at the last trigger [N·m·s]; stance_time:
     torque-on to trigger of the last trigger [s]; hop: triggers since reset; dzeta: the current
-    impulse estimate [N·m·s]; phase: CHARGING (0), HOLD (1) or DISCHARGING (2).
+    impulse estimate [N·m·s]; phase: CHARGING (0), HOLD (1) or DISCHARGING (2); missed:
+    missed locks since reset (a hold that ended with the estimate still at or above the limit).
     """
 
     torque: np.ndarray
@@ -135,6 +146,7 @@ class MsiOutput:
     hop: np.ndarray
     dzeta: np.ndarray
     phase: np.ndarray
+    missed: np.ndarray
 
 
 class MsiCycle:
@@ -189,6 +201,8 @@ class MsiCycle:
         self._discharging = False
         if not keep_hops or not hasattr(self, 'hop'):
             self.hop = np.zeros(n, dtype=np.int64)
+            self.missed = np.zeros(n, dtype=np.int64)
+        self._resume = self._limit.copy()  # DISCHARGING ends below this estimate [N*m*s]
         self.impulse = np.zeros(n)
         self.stance_time = np.zeros(n)
 
@@ -199,7 +213,8 @@ class MsiCycle:
             self._fresh = False
             past = (phase == CHARGING) & np.isnan(self.t_charge) & (dzeta >= self._limit)
             phase[past] = DISCHARGING
-        below = (phase == DISCHARGING) & (dzeta < self._limit)
+            self._resume[past] = self._limit[past]
+        below = (phase == DISCHARGING) & (dzeta < self._resume)
         phase[below] = CHARGING
         self.t_charge[below] = t  # the stance starts when the torque comes on
         self._discharging = bool(np.any(phase == DISCHARGING))
@@ -222,8 +237,15 @@ class MsiCycle:
         since = t - self.t_trigger
         # HOLD over: back to CHARGING with the torque on from this sample.
         done = (phase == HOLD) & (since >= self._hold - TIME_EPS)
-        phase[done] = CHARGING
-        self.t_charge[done] = t
+        if done.any():
+            phase[done] = CHARGING
+            self.t_charge[done] = t
+            missed = done & (dzeta >= self._limit)
+            if missed.any():  # the brake did not take the impulse: spin down, then charge
+                phase[missed] = DISCHARGING
+                self._resume[missed] = MISSED_RESUME * self._limit[missed]
+                self.missed[missed] += 1
+                self._discharging = True
         # Trigger: the first sample at or above the limit while charging.
         fired = (phase == CHARGING) & (dzeta >= self._limit)
         if fired.any():
@@ -249,4 +271,5 @@ class MsiCycle:
             hop=self.hop.copy(),
             dzeta=np.array(dzeta),
             phase=phase.copy(),
+            missed=self.missed.copy(),
         )

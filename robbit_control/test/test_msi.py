@@ -175,3 +175,42 @@ def test_a_fresh_stance_below_the_limit_charges_at_once():
     cycle.reset()
     out = cycle.update(0.0, 0.5 * 0.059 / GAIN)
     assert out.phase[0] == CHARGING and out.torque[0] == 0.16
+
+
+def test_a_missed_lock_discharges_to_half_the_limit_before_the_next_brake():
+    """Issue 13: a brake that did not lock (ω_rel still past the trigger speed when the hold
+    ends) must not fire again at once, or the plate, not back out yet, never locks and the
+    robot brakes every hold time for ever: torque −T to half the limit, then a normal charge
+    whose brake transfers dζ_lim."""
+    limit, torque = 0.059, 0.16
+    cycle = MsiCycle(MsiParams(torque=torque, impulse_limit=limit, impulse_gain=GAIN))
+    trigger_speed = limit / GAIN
+    t, omega = 0.0, 0.9 * trigger_speed
+    log = []
+    for _ in range(20000):
+        out = cycle.update(t, omega)
+        log.append((t, int(out.phase[0]), float(out.torque[0]), bool(out.triggered[0])))
+        if out.hop[0] == 2:
+            break
+        if cycle.hop[0] == 1 and out.phase[0] == HOLD:
+            omega = 1.2 * trigger_speed  # the first brake slipped: the flywheel still spins
+        else:
+            omega += out.torque[0] / 1.5e-3 * DT
+        t += DT
+    else:
+        raise AssertionError('no second brake')
+    fired = [t for t, _phase, _torque, triggered in log if triggered]
+    assert len(fired) == 2 and fired[1] - fired[0] > 0.1 + 0.05  # not at the end of the hold
+    hold_end = next(t for t, phase, _, _ in log if t > fired[0] and phase != HOLD)
+    assert hold_end == pytest.approx(fired[0] + 0.1, abs=DT)
+    after = [(phase, tq) for t, phase, tq, _ in log if hold_end <= t < fired[1]]
+    assert after[0] == (DISCHARGING, -torque)
+    assert {phase for phase, _ in after} == {DISCHARGING, CHARGING}
+    # charging again only once below half the limit
+    resumed = next(i for i, (phase, _) in enumerate(after) if phase == CHARGING)
+    assert all(phase == CHARGING for phase, _ in after[resumed:])
+    assert cycle.missed[0] == 1 and out.missed[0] == 1
+    assert out.impulse[0] == pytest.approx(limit, rel=0.01)
+    # the omega at the resume was below half the limit's speed
+    omega_resume = 1.2 * trigger_speed - torque / 1.5e-3 * DT * resumed
+    assert omega_resume < 0.5 * trigger_speed + torque / 1.5e-3 * DT

@@ -325,7 +325,9 @@ def run_hold(S, pp, torque, brake, steps, info):
 
 CHARGING = 0
 HOLD = 1
+DISCHARGING = 2
 TIME_EPS = 1e-9  # as robbit_control.msi.TIME_EPS
+MISSED_RESUME = 0.5  # as robbit_control.msi.MISSED_RESUME
 
 
 @numba.njit(**_JIT)
@@ -373,11 +375,15 @@ def _msi_chunk(
             if k == window_start:
                 x_start[j] = s[0]
             dzeta = gain * s[7]
+            if phase == DISCHARGING and dzeta < MISSED_RESUME * lim:
+                phase = CHARGING
+                t_charge = t
             if math.isnan(t_charge):
                 t_charge = t
             since = t - t_trigger
             if phase == HOLD and since >= hold - TIME_EPS:
-                phase = CHARGING
+                # a missed lock (still past the limit): spin down first (MsiCycle's rule)
+                phase = DISCHARGING if dzeta >= lim else CHARGING
                 t_charge = t
             fired = phase == CHARGING and dzeta >= lim
             if fired:
@@ -390,7 +396,7 @@ def _msi_chunk(
                     events[j, count, 2] = dzeta
                 count += 1
             holding = phase == HOLD
-            tq = 0.0 if holding else T
+            tq = 0.0 if holding else (-T if phase == DISCHARGING else T)
             brake = fired or (holding and since < release - TIME_EPS)
             s, ln, _lt, _lock, _lock_impulse, fb = _step(s, P, tq, brake, ellipse)
             fallbacks += fb
