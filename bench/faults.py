@@ -27,7 +27,13 @@ def main() -> int:
     faults.DOMAINS = range(101, 201)  # make bench's range: test runs claim 1..100
     where = pathlib.Path(tempfile.mkdtemp(prefix='robbit-faults-'))
     results = []
-    for run in (faults.kill_each_node, faults.second_graph, faults.cpu_hog, faults.bad_values):
+    for run in (
+        faults.kill_each_node,
+        faults.second_graph,
+        faults.cpu_hog,
+        faults.stall,
+        faults.bad_values,
+    ):
         found = run(where)
         for result in found:
             state = 'ok' if result.survived else 'FAILED'

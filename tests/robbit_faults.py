@@ -44,6 +44,7 @@ RECORDED = (
     '/robbit/gait/metrics',
 )
 FLUSH_PERIOD = 1.0  # [s] the recorder's flush period: what a killed recorder may lose
+STALL_RUN = 30.0  # [s] of sim time of a stall try
 
 
 @dataclass
@@ -319,6 +320,80 @@ def cpu_hog(where: pathlib.Path, hogs: int = 2, seconds: float = 10.0) -> list[F
     last = check_bag(result, run)
     _torque_zero(result, run, last, killed='')
     return [result]
+
+
+def _gait_after(bag: pathlib.Path, after_s: float) -> dict:
+    """What the robot did in sim/state after sim time `after_s`: brake locks, contact
+    changes (hops), distance, the stance share (with rosbags)."""
+    from rosbags.highlevel import AnyReader
+
+    locks = hops = 0
+    x0 = x1 = None
+    contact = locked = None
+    samples = in_contact = 0
+    with AnyReader([bag]) as reader:
+        states = [c for c in reader.connections if c.topic == '/robbit/sim/state']
+        for connection, _t, raw in reader.messages(connections=states):
+            msg = reader.deserialize(raw, connection.msgtype)
+            if msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 < after_s:
+                continue
+            x0 = msg.x if x0 is None else x0
+            x1 = msg.x
+            locks += int(bool(msg.brake_locked) and locked is False)
+            hops += int(bool(msg.in_contact) and contact is False)
+            contact, locked = bool(msg.in_contact), bool(msg.brake_locked)
+            samples += 1
+            in_contact += int(contact)
+    return {
+        'locks': locks,
+        'hops': hops,
+        'distance': (x1 - x0) if x0 is not None else 0.0,
+        'stance_share': in_contact / samples if samples else 0.0,
+    }
+
+
+def stall(where: pathlib.Path, cases=None) -> list[FaultResult]:
+    """Processes frozen mid-run with SIGSTOP, then SIGCONT. `cases`: (what, processes, s).
+
+    By default the whole graph for 25 s (a VM or host freeze: sim time stops too, and the DDS
+    participant leases, 20 s, expire: after the resume the samples stop for ~0.2 s while the
+    participants find each other again, the flywheel overshoots the trigger speed, and the
+    robot used to sit there braking every 0.1 s for ever), then brake_trigger alone for 5 s
+    (the sim and the sample stream go on without it). The run must report what it lost
+    (trips, losses), the torque must be zero at the end, and the robot must hop again: brake
+    locks and forward distance in the last 12 s of sim time (the stall ends by 10 s)."""
+    results = []
+    for what, stopped, seconds in cases or (
+        ('the whole graph', ('stack', *NODES), 25.0),
+        ('brake_trigger alone', ('brake_trigger',), 5.0),
+    ):
+        result = FaultResult('stall (SIGSTOP, SIGCONT)', f'{what} for {seconds:g} s')
+        name = 'stall_' + stopped[-1] if len(stopped) == 1 else 'stall_all'
+        run = StackRun(where, name, STALL_RUN)
+        pids = {node: run.pid(node) for node in NODES}
+        pids['stack'] = run.proc.pid
+        run.connected()
+        time.sleep(4.0)
+        for node in stopped:
+            os.kill(pids[node], signal.SIGSTOP)
+        time.sleep(seconds)
+        for node in reversed(stopped):
+            os.kill(pids[node], signal.SIGCONT)
+        code = run.wait()
+        out = run.output()
+        result.reported = code in (0, 1) and 'run summary' in out and 'health:' in out
+        last = check_bag(result, run)
+        _torque_zero(result, run, last, killed='')
+        if result.bag_readable:
+            gait = _gait_after(run.bag, STALL_RUN - 12.0)
+            result.notes.append(f'sim time {STALL_RUN - 12.0:g}-{STALL_RUN:g} s: {gait}')
+            # hopping again: the brake locks at every hop, and the robot goes forward
+            result.reported &= gait['locks'] >= 5 and gait['distance'] > 0.5
+        missed = run.log('brake_trigger').count('did not lock')
+        summary = run.summary() or {}
+        result.notes.append(f'exit {code}, missed locks {missed}, health {summary.get("health")}')
+        results.append(result)
+    return results
 
 
 def bad_values(where: pathlib.Path) -> list[FaultResult]:

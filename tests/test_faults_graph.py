@@ -5,7 +5,9 @@ the tests assert on what it found: kill -9 of every node in turn (the stack repo
 torque goes to zero where it must, the bag is readable up to the fault and nothing is missing
 that was not reported), a second graph in the domain (refused; a foreign /clock stops the run
 with an ERROR), a CPU hog beside the graph (the run degrades but reports it, nothing lost
-silently), and bad values (NaN / inf / out of range) on every topic (the graph lives on).
+silently), a stall (SIGSTOP/SIGCONT of the whole graph for 25 s, of brake_trigger for 5 s:
+the robot hops again afterwards), and bad values (NaN / inf / out of range) on every topic
+(the graph lives on).
 Bad files and serial faults: tests/test_faults_inputs.py, robbit_sim/test (serial links).
 """
 
@@ -52,6 +54,13 @@ def test_a_cpu_hog_degrades_the_run_but_loses_nothing_silently(where):
     assert result.survived, result.notes
 
 
+def test_a_stalled_graph_or_node_recovers_and_the_robot_hops_again(where):
+    results = faults.stall(where)
+    FOUND.extend(results)
+    failed = [(r.what, r.notes) for r in results if not r.survived]
+    assert not failed
+
+
 def test_bad_values_on_every_topic_leave_the_graph_running(where):
     results = faults.bad_values(where)
     FOUND.extend(results)
@@ -65,4 +74,4 @@ def test_fault_table(where):
     table = faults.table(faults.summarize(FOUND))
     (where / 'fault_table.txt').write_text(table + '\n')
     print(table)
-    assert len({r.fault for r in FOUND}) == 4, table
+    assert len({r.fault for r in FOUND}) == 5, table
