@@ -29,10 +29,13 @@ CONFIG = Path(__file__).resolve().parents[1] / 'robbit_bringup' / 'config' / 'ro
 
 def event_torque(torque: float) -> float:
     """brake_trigger's `torque` as a BrakeEvent carries it: on the flywheel side."""
+    from robbit_common import robot
     from robbit_control.motor import flywheel_torque
 
     trigger = yaml.safe_load(CONFIG.read_text())['/robbit/brake_trigger']['ros__parameters']
-    return flywheel_torque(torque, trigger['torque_reference'], trigger['gear_ratio'])
+    # the gear ratio is the node's declared default (robbit_common.robot) unless the file sets it
+    ratio = trigger.get('gear_ratio', robot.GEAR_RATIO)
+    return flywheel_torque(torque, trigger['torque_reference'], ratio)
 
 
 def free_port() -> int:
