@@ -16,9 +16,11 @@ import robbit_faults as faults
 SMALL_TRIES = {
     'bad files to every reader': ['tests/test_faults_inputs.py'],
     'serial faults (EPOS2, servo links)': [
-        'robbit_sim/test/test_emulator_epos2_link.py',
-        'robbit_sim/test/test_hil_transports.py',
-        'robbit_sim/test/test_emulator_arduino.py',
+        'tests/test_emulator_epos2_link.py',
+        'tests/test_hil_transports.py',
+        'tests/test_emulator_arduino.py',
+        'robbit_sim/test/test_emulator_epos2_core.py',
+        'robbit_sim/test/test_emulator_arduino_core.py',
     ],
 }
 

@@ -549,6 +549,10 @@ def pytest_class(name: str, paths: list[str]) -> FaultResult:
     failed = re.search(r'(\d+) failed', tail)
     result.tried = int(passed.group(1) if passed else 0) + int(failed.group(1) if failed else 0)
     result.passed = int(passed.group(1)) if passed else 0
+    if proc.returncode != 0 and result.tried == result.passed:
+        # nothing ran (a path that moved, a collection error): a try that did not survive,
+        # never an empty row that reads as all survived
+        result.tried += 1
     result.notes.append(tail)
     return result
 
