@@ -198,7 +198,10 @@ def travelled(t, x) -> tuple[np.ndarray, np.ndarray]:
     if not len(jumps):
         return x, jumps
     steps[jumps] = 0.0
-    return np.concatenate(([x[0]], x[0] + np.cumsum(steps))), jumps + 1
+    # A reset can take two samples (mocap: one pose between the old and the new place, each
+    # step a jump): consecutive jump steps are one reset, its segment starts after the last.
+    last_of_run = np.append(np.diff(jumps) > 1, True)
+    return np.concatenate(([x[0]], x[0] + np.cumsum(steps))), jumps[last_of_run] + 1
 
 
 def segments_of(t, x, starts) -> list[dict]:
@@ -293,7 +296,7 @@ def compute_gait_figures(
     figures.window, figures.window_start, figures.window_end = covered, w_start, end
     travel, starts = travelled(t, x)
     figures.resets = len(starts)
-    figures.segments = segments_of(t, x, starts) if len(starts) else []
+    figures.segments = segments_of(t, travel, starts) if len(starts) else []
     x = travel  # Δx below is the travel within segments, never a reset's jump
     figures.total_hops = len(brake_t)
     if len(brake_t):

@@ -145,3 +145,12 @@ def test_a_reset_splits_the_run_and_the_distance_is_the_travel_within_segments()
     # a run without a reset is unchanged
     smooth, starts = travelled(t, 0.1 * t)
     assert len(starts) == 0 and np.array_equal(smooth, 0.1 * t)
+    # a reset seen over two samples (a pose half-way, as mocap gave on a stack run) is one
+    # reset and two segments, not an empty third one between them
+    halfway = x.copy()
+    k = int(np.searchsorted(t, 10.5))
+    halfway[k] = 0.5 * (x[k - 1] + x[k + 1])
+    fig = compute_gait_figures(t, halfway, brakes, np.full(len(brakes), 0.058), window=10.0)
+    assert fig.resets == 1 and len(fig.segments) == 2, fig.segments
+    assert fig.segments[0]['distance'] == pytest.approx(0.1 * 10.5, abs=2e-3)
+    assert fig.segments[1]['distance'] == pytest.approx(0.13 * 9.5, abs=2e-3)
