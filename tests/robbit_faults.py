@@ -401,13 +401,8 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
     /clock: a second clock is the second-graph class). The graph must live through each, the
     recorder write it, the stack finish normally."""
     from geometry_msgs.msg import PoseStamped
-    from rclpy.qos import (
-        DurabilityPolicy,
-        QoSProfile,
-        ReliabilityPolicy,
-        qos_profile_sensor_data,
-    )
 
+    from robbit_common.qos import contract_qos
     from robbit_msgs.msg import (
         BrakeCommand,
         BrakeEvent,
@@ -422,44 +417,31 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
     )
 
     nan, inf = math.nan, math.inf
-    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    # brake/events readers are transient local: a volatile writer would not match them
-    events_qos = QoSProfile(
-        depth=10,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
-    cases = [
-        ('motor/torque_setpoint', MotorCommand, reliable, {'torque': v}) for v in (nan, inf, -1e9)
-    ]
+    # every writer with its topic's contract QoS, so that it matches every reader of the graph
+    # (a best-effort sim/state writer matched none of the reliable readers)
+    cases = [('motor/torque_setpoint', MotorCommand, {'torque': v}) for v in (nan, inf, -1e9)]
     cases += [
-        ('hw/motor/command', HwMotorCommand, reliable, {'current_ma': v})
-        for v in (2**31 - 1, -(2**31))
+        ('hw/motor/command', HwMotorCommand, {'current_ma': v}) for v in (2**31 - 1, -(2**31))
     ]
-    cases += [('hw/servo/command', HwServoCommand, reliable, {'pulse_us': v}) for v in (0, 65535)]
-    cases += [
-        ('encoder', EncoderState, qos_profile_sensor_data, {'velocity': v, 'position': v})
-        for v in (nan, inf, -inf)
-    ]
+    cases += [('hw/servo/command', HwServoCommand, {'pulse_us': v}) for v in (0, 65535)]
+    cases += [('encoder', EncoderState, {'velocity': v, 'position': v}) for v in (nan, inf, -inf)]
     cases += [
         (
             'hw/motor/feedback',
             HwMotorFeedback,
-            qos_profile_sensor_data,
             {'velocity_rpm': 2**31 - 1, 'position_counts': -(2**63), 'statusword': 0xFFFF},
         ),
-        ('sim/state', RobotState, qos_profile_sensor_data, {'x': nan, 'y': inf, 'phi': nan}),
-        ('motor/state', MotorState, 10, {'current': nan, 'torque_applied': inf}),
-        ('brake/command', BrakeCommand, reliable, {'engage': True}),
-        ('brake/events', BrakeEvent, events_qos, {'impulse': nan, 'relative_speed': inf}),
-        ('gait/metrics', GaitMetrics, 10, {'speed': nan, 'impulse_per_distance': inf}),
+        ('sim/state', RobotState, {'x': nan, 'y': inf, 'phi': nan}),
+        ('motor/state', MotorState, {'current': nan, 'torque_applied': inf}),
+        ('brake/command', BrakeCommand, {'engage': True}),
+        ('brake/events', BrakeEvent, {'impulse': nan, 'relative_speed': inf}),
+        ('gait/metrics', GaitMetrics, {'speed': nan, 'impulse_per_distance': inf}),
         # stamps the MCAP writer cannot take as they are (issue 13 item 2: the recorder died)
-        ('motor/state', MotorState, 10, {'header.stamp.sec': 2**31 - 1}),
-        ('gait/metrics', GaitMetrics, 10, {'header.stamp.sec': -(2**31)}),
+        ('motor/state', MotorState, {'header.stamp.sec': 2**31 - 1}),
+        ('gait/metrics', GaitMetrics, {'header.stamp.sec': -(2**31)}),
         (
             'mocap/pose',
             PoseStamped,
-            qos_profile_sensor_data,
             {'pose.position.x': nan, 'pose.orientation.w': inf},
         ),
     ]
@@ -470,9 +452,11 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
     results = []
     try:
         publishers = {}
-        for topic, msg_type, qos, _ in cases:
+        for topic, msg_type, _ in cases:
             if topic not in publishers:
-                publishers[topic] = probe.node.create_publisher(msg_type, topic, qos)
+                publishers[topic] = probe.node.create_publisher(
+                    msg_type, topic, contract_qos(topic, 10)
+                )
         # matched by every reader of the graph (discovery is slow on a busy host: waiting for
         # one reader only, the recorder, let the first values miss motor_driver)
         from robbit_bringup import graph
@@ -481,7 +465,7 @@ def bad_values(where: pathlib.Path) -> list[FaultResult]:
         for topic, publisher in publishers.items():
             probe.wait_for_subscribers(publisher, readers[graph.qualify(topic)], timeout=30.0)
         injecting = time.monotonic()
-        for topic, msg_type, _qos, values in cases:
+        for topic, msg_type, values in cases:
             msg = msg_type()
             for name, value in values.items():
                 *path, leaf = name.split('.')
