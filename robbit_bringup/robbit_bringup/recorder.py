@@ -404,7 +404,7 @@ class Recorder(RobbitNode):
             return False
         if record['received'] == 0 and record['subscription'].get_publisher_count() == 0:
             return True
-        if not record.get('kept_weaker'):
+        if not record['kept_weaker']:
             record['kept_weaker'] = True
             self.get_logger().info(
                 f'{name}: publishers offer {adapted["reliability"]}/{adapted["durability"]}; '
@@ -459,6 +459,7 @@ class Recorder(RobbitNode):
             'matched': 0,
             'received': 0,
             'lost': 0,  # gaps in the publisher's sequence numbers (one publisher only)
+            'kept_weaker': False,  # stricter offers seen and logged, subscription kept
             'last_sequence': None,
             'msg_type': msg_type,
             'stamped': stamped,

@@ -455,15 +455,16 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             self._set_brake(step.brake, stamp)
         self._offer_torque(step.torque, stamp, t)
         out = step.out
-        if out is not None and out.missed[0] > self._missed_seen:
-            limit = float(self.logic.cycle.params.trigger_speed)
-            self.get_logger().warning(
-                f'brake {int(out.hop[0])} did not lock: omega_rel {msg.velocity:.2f} rad/s at the '
-                f'end of the hold (trigger at {limit:.2f}); torque -T down to half of it, then '
-                f'charging ({int(out.missed[0])} missed so far)'
-            )
         if out is not None:
-            self._missed_seen = int(out.missed[0])
+            missed = int(out.missed[0])
+            if missed > self._missed_seen:
+                limit = float(self.logic.cycle.params.trigger_speed)
+                self.get_logger().warning(
+                    f'brake {int(out.hop[0])} did not lock: omega_rel {msg.velocity:.2f} rad/s '
+                    f'at the end of the hold (trigger at {limit:.2f}); torque -T down to half '
+                    f'of it, then charging ({missed} missed so far)'
+                )
+            self._missed_seen = missed
         if out is not None and out.triggered[0]:
             event = BrakeEvent()
             event.header.stamp = stamp
