@@ -204,7 +204,8 @@ def check_bag(result: FaultResult, run: StackRun, killed: str | None = None) -> 
     published = published_by(summary, exclude=(killed,) if killed else ())
     result.lost = sum(max(0, n - counts.get(topic, 0)) for topic, n in published.items())
     health = (summary or {}).get('health', {})
-    result.lost_reported = (health.get('recorder_lost') or 0) + (health.get('unrecorded') or 0)
+    # 'unrecorded' (published, not in the bag) already holds the recorder's sequence gaps
+    result.lost_reported = max(health.get('recorder_lost') or 0, health.get('unrecorded') or 0)
     if killed == 'recorder':
         rate = sum(published.values()) / max((summary or {}).get('sim_time', 1.0), 1e-3)
         result.allowed_loss = math.ceil(rate * (FLUSH_PERIOD + 0.5))

@@ -21,7 +21,9 @@ Timestamps:
   its message arrives), so log times keep the stamps' resolution when /clock runs slower than
   the sensors, and each topic's log times follow its stamps. A stamp more than 1 s ahead of
   the clock is not trusted for this (a wall-clock stamp). Without sim time: rmw's receive
-  timestamp (system time).
+  timestamp (system time). On each topic it never goes back (a message that arrives with an
+  older stamp than its predecessor, as after a clock that jumped back, keeps the predecessor's
+  log time), so a time-ordered read gives every topic in arrival order.
 - Before the first /clock message (sim time only) messages are held in memory and written with
   ``log_time`` = the first clock value when it arrives: nothing is dropped and the bag timeline
   never starts at 0 then jumps (rosbag2 instead drops them). They are not crash-safe until
@@ -461,6 +463,7 @@ class Recorder(RobbitNode):
             'lost': 0,  # gaps in the publisher's sequence numbers (one publisher only)
             'kept_weaker': False,  # stricter offers seen and logged, subscription kept
             'last_sequence': None,
+            'last_log_time': 0,  # a topic's log times never go back (see _write)
             'msg_type': msg_type,
             'stamped': stamped,
             'is_clock': is_clock,
@@ -539,7 +542,16 @@ class Recorder(RobbitNode):
         self._write(name, data, log_time, source, sequence)
 
     def _write(self, name, data, log_time: int, source: int | None, sequence: int) -> None:
-        """One message into the file; a time it cannot store is replaced, never fatal."""
+        """One message into the file; a time it cannot store is replaced, never fatal.
+
+        A topic's log times never go back: a message received after another is not logged
+        before it, even when its stamp is older (a stamp running ahead of a 100 Hz /clock, then
+        a clock that jumped back): time-ordered readers see each topic in arrival order."""
+        record = self.records[name]
+        if log_time < record['last_log_time']:
+            log_time = record['last_log_time']
+        else:
+            record['last_log_time'] = log_time
         publish_time = log_time if source is None else source
         if not 0 <= publish_time <= UINT64_MAX:
             self.unstampable += 1

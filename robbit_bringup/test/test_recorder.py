@@ -48,7 +48,15 @@ def msg_class(type_name):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
-def expected_message(type_name, index):
+def stamp_ns(index, jump_back_at=None):
+    """The sim time of the index-th step; from step `jump_back_at` on, the clock starts again
+    at CLOCK_START_NS (as when a second sim's /clock joins)."""
+    if jump_back_at is not None and index >= jump_back_at:
+        index -= jump_back_at
+    return CLOCK_START_NS + index * STEP_NS
+
+
+def expected_message(type_name, index, jump_back_at=None):
     """The index-th message the publisher sends on a topic of this type."""
     from robbit_common.testing import filled_message
 
@@ -62,7 +70,7 @@ def expected_message(type_name, index):
         msg.pose.orientation.w = 0.75
     else:
         msg = filled_message(cls, seed=index)
-    stamp = CLOCK_START_NS + index * STEP_NS
+    stamp = stamp_ns(index, jump_back_at)
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
     return msg
 
@@ -88,6 +96,8 @@ def publish_main(argv):
     parser.add_argument('--forever', action='store_true', help='keep publishing until stopped')
     parser.add_argument('--clock-subscribers', type=int, default=2)
     parser.add_argument('--wait-go', action='store_true', help='after READY, wait for "go"')
+    parser.add_argument('--jump-back-at', type=int, help='clock and stamps restart at this step')
+    parser.add_argument('--clock-every', type=int, default=1, help='/clock at every Nth step')
     args = parser.parse_args(argv)
 
     rclpy.init()
@@ -125,14 +135,15 @@ def publish_main(argv):
         nonlocal index
         if index >= args.count and not args.forever:
             return
-        clock = Clock()
-        clock.clock.sec, clock.clock.nanosec = divmod(
-            CLOCK_START_NS + index * STEP_NS, 1_000_000_000
-        )
-        clock_pub.publish(clock)
-        sent['/clock'] += 1
+        if index % args.clock_every == 0:
+            clock = Clock()
+            clock.clock.sec, clock.clock.nanosec = divmod(
+                stamp_ns(index, args.jump_back_at), 1_000_000_000
+            )
+            clock_pub.publish(clock)
+            sent['/clock'] += 1
         for topic, type_name in TOPICS.items():
-            publishers[topic].publish(expected_message(type_name, index))
+            publishers[topic].publish(expected_message(type_name, index, args.jump_back_at))
             sent[topic] += 1
         index += 1
         if args.forever and index % 50 == 0:
@@ -371,6 +382,44 @@ def test_kill_9_leaves_a_salvageable_file(ros_processes, tmp_path):
     assert info['messages'] >= old_steps * (len(TOPICS) + 1) - 100
     with AnyReader([fixed]) as reader:
         assert sum(1 for _ in reader.messages()) == info['messages']
+
+
+@pytest.mark.ros
+def test_a_clock_that_jumps_back_keeps_every_topic_in_arrival_order(ros_processes, tmp_path):
+    """/clock at 100 Hz, stamps at 1 kHz (so they run up to 9 ms ahead of the clock, as in the
+    stack), and after 35 steps clock and stamps restart 35 ms back (a second sim's /clock
+    joining). A topic's log times do not go back with them, so a reader in log-time order gets each
+    topic in the order it was sent: the last message read is the last one sent (the fault
+    suite read a stopped run's last torque setpoint this way, and got an older one)."""
+    from rosbags.highlevel import AnyReader
+
+    count, jump, every = 60, 35, 10
+    bag = tmp_path / 'jump.mcap'
+    recorder = start_recorder(ros_processes, bag)
+    publisher, log = start_publisher(
+        tmp_path, '--count', str(count), '--jump-back-at', str(jump), '--clock-every', str(every)
+    )
+    try:
+        release_publisher(publisher, log, recorder, ALL_RECORDED)
+        wait_for_line(log, 'SENT', proc=publisher)
+        assert recorder.stop() == 0
+    finally:
+        stop(publisher)
+    sent_stamps = [stamp_ns(i, jump) for i in range(count)]
+    stamps, log_times = {}, {}
+    with AnyReader([bag]) as reader:
+        for conn, t, raw in reader.messages():
+            if conn.topic.removeprefix('/robbit/') in BEST_EFFORT:
+                continue
+            msg = reader.deserialize(raw, conn.msgtype)
+            time_ = msg.clock if conn.topic == '/clock' else msg.header.stamp
+            stamps.setdefault(conn.topic, []).append(time_.sec * 1_000_000_000 + time_.nanosec)
+            log_times.setdefault(conn.topic, []).append(t)
+    assert set(stamps) == set(ALL_RECORDED) - {'/robbit/' + t for t in BEST_EFFORT}
+    assert stamps.pop('/clock') == sent_stamps[::every]
+    for topic, got in stamps.items():
+        assert got == sent_stamps, f'{topic}: read in another order than sent'
+        assert np.all(np.diff(log_times[topic]) >= 0), topic
 
 
 @pytest.mark.ros
