@@ -256,10 +256,24 @@ def print_run(r: dict) -> None:
         f'{r["trips"]["stale_encoder"]}; recorder lost {r["recorder_lost"]} messages'
     )
     if r['cycle_rate']:
-        print(
-            f'  EPOS2 cycles/s in motor_driver (median): {r["cycle_rate"]:.1f} Hz '
-            '(the paced serial link alone: bench_serial.py)'
+        alone = r.get('link_alone')
+        reference = (
+            f'; the paced link alone (bench_serial, just before): {alone:.1f} Hz, '
+            f'{r["cycle_rate"] / alone:.3f} x'
+            if alone
+            else ''
         )
+        print(
+            f'  transport cycles/s in motor_driver (median): {r["cycle_rate"]:.1f} Hz{reference}'
+        )
+
+
+def link_alone(seconds: float = 5.0) -> float:
+    """Cycles/s of the EPOS2 driver against the emulator pacing its answers at 115200 8N1, in
+    this process with nothing else running: the reference of the emulated run."""
+    from bench_serial import run
+
+    return run(seconds, 'rs232_v1', True, 0.0005)['cycles_per_s']
 
 
 def main(argv=None) -> int:
@@ -292,9 +306,11 @@ def main(argv=None) -> int:
             )
             results += [a, b]
         if not args.no_emulated:
+            alone = link_alone()
             results.append(
                 run_stack('realtime emulated', ['--hardware', 'emulated'], args.duration, work)
             )
+            results[-1]['link_alone'] = alone
             print_run(results[-1])
     print(f'\nload average after {os.getloadavg()[0]:.2f}')
     if args.json:

@@ -22,10 +22,10 @@ pytestmark = pytest.mark.ros
 LIMIT = 0.059  # robbit.yaml's brake_trigger impulse_limit [N*m*s]
 DURATION = '10'
 # serial / topic bounds. Both stacks run the same controller on the same sim, but the serial
-# run samples the encoder through the EPOS2 cycle: 50-130 cycles/s inside this 2-core host's
-# saturated stack (200-250/s in isolation), with transactions stalled for 0.1-0.5 s now and
-# then while the drive keeps the last current, so some triggers fire late with a large
-# impulse. Measured over 10 s (bench/bench_hil.py, docs/hardware.md "Topic vs serial links"):
+# run samples the encoder through the EPOS2 cycle, paced at the RS232 link's wire time: 75-86
+# cycles/s in the stack (87-94 for the link alone), so the trigger sees a sample every ~12 ms
+# and some brakes fire late with a larger impulse (earlier, unpaced and saturated, 50-130
+# cycles/s with transactions stalled for 0.1-0.5 s). Measured over 10 s (bench/bench_hil.py, docs/hardware.md "Topic vs serial links"):
 # topic 19-22 hops, 1.21-1.70 m; serial 11-23 hops, 0.27-1.54 m (one run of 13: -1.18 m, a
 # 220 % overshoot hop after a 2 s stall). Bounds: the worst measured ratios with a margin.
 HOPS_RATIO = (0.45, 1.5)

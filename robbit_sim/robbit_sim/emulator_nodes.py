@@ -20,10 +20,11 @@ import threading
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from robbit_common import params as robbit_params
 from robbit_common.params import RobbitNode
+from robbit_common.polled import PolledGroup, never_dispatched, take_all
 from robbit_common.qos import contract_qos
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand
 from robbit_sim.emulators import arduino_emulator, epos2_emulator
@@ -62,14 +63,34 @@ class Epos2EmulatorNode(_EmulatorNode):
             0.0005,
             ParameterDescriptor(description='drive answer delay per frame [s]', read_only=True),
         )
+        self.declare_parameter(
+            'baud',
+            115200,
+            ParameterDescriptor(
+                description="the drive's answers take their wire time at this rate, 8N1 "
+                '[bit/s] (RS232 115200, as motor_driver; usb_v2: 1000000); 0: as fast as the '
+                "pty goes (about twice the real link's cycles/s)",
+                read_only=True,
+            ),
+        )
         self._lock = threading.Lock()
         self._feedback = (0, 0, 0)
         self._stamp = None  # header stamp (sim time) of the latest feedback
         self._command_pub = self.create_publisher(
             HwMotorCommand, 'hw/motor/command', contract_qos('hw/motor/command', 1)
         )
-        self.create_subscription(
-            HwMotorFeedback, 'hw/motor/feedback', self._on_feedback, qos_profile_sensor_data
+        # The drive answers with the newest sample when the host reads it (~300 reads/s at the
+        # link's ~100 cycles/s), so the 1 kHz feedback is not dispatched: the emulator thread
+        # takes the newest one itself (a PolledGroup, depth 1). A callback per sample cost this
+        # process ~0.15 core and held the GIL against the emulator thread's serial answers.
+        self._feedback_sub = self.create_subscription(
+            HwMotorFeedback,
+            'hw/motor/feedback',
+            never_dispatched,
+            QoSProfile(
+                history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT
+            ),
+            callback_group=PolledGroup(),
         )
         self.emulator = epos2_emulator.Epos2Emulator(
             on_current_setpoint=self._on_current,
@@ -77,16 +98,15 @@ class Epos2EmulatorNode(_EmulatorNode):
             link=self.link_path,
             framing_name=self.get_parameter('framing').value,
             processing_delay=self.get_parameter('processing_delay').value,
+            baud=self.get_parameter('baud').value or None,
         )
         self._started('EPOS2', self.emulator.start())
 
-    def _on_feedback(self, msg: HwMotorFeedback):
+    def _read_feedback(self):  # emulator thread: the newest sample, taken now
         with self._lock:
-            self._feedback = (msg.position_counts, msg.velocity_rpm, msg.current_ma)
-            self._stamp = msg.header.stamp
-
-    def _read_feedback(self):
-        with self._lock:
+            for msg in take_all(self._feedback_sub):
+                self._feedback = (msg.position_counts, msg.velocity_rpm, msg.current_ma)
+                self._stamp = msg.header.stamp
             return self._feedback
 
     def _on_current(self, current_ma: int):  # emulator thread
