@@ -22,16 +22,18 @@ pytestmark = pytest.mark.ros
 LIMIT = 0.059  # robbit.yaml's brake_trigger impulse_limit [N*m*s]
 DURATION = '10'
 # serial / topic bounds. Both stacks run the same controller on the same sim, but the serial
-# run samples the encoder through the EPOS2 cycle, paced at the RS232 link's wire time: 75-86
-# cycles/s in the stack (87-94 for the link alone), so the trigger sees a sample every ~12 ms
-# and some brakes fire late with a larger impulse (earlier, unpaced and saturated, 50-130
-# cycles/s with transactions stalled for 0.1-0.5 s). Measured over 10 s (bench/bench_hil.py, docs/hardware.md "Topic vs serial links"):
-# topic 19-22 hops, 1.21-1.70 m; serial 11-23 hops, 0.27-1.54 m (one run of 13: -1.18 m, a
-# 220 % overshoot hop after a 2 s stall). Bounds: the worst measured ratios with a margin.
+# run samples the encoder through the EPOS2 cycle, paced at the RS232 link's wire time: 73-88
+# cycles/s in the stack (87-98 for the link alone), so the trigger sees a sample every ~12 ms
+# and some brakes fire late with a larger impulse. Measured over 10 s (bench/bench_hil.py,
+# docs/hardware.md "Topic vs serial links"): paced, topic 36 hops, 5.70-6.16 m, serial 34 hops,
+# 5.43-6.17 m, lock overshoot max 16 %; earlier, unpaced in a saturated stack, topic 19-22 hops,
+# serial 11-23 (one run of 13: -1.18 m, a 220 % overshoot hop after a 2 s stall of the link).
+# Bounds: the worst measured ratios with a margin.
 HOPS_RATIO = (0.45, 1.5)
 # The demo control gives an irregular gait (docs/design.md, "Changes"): the distance of 10 s is
 # chaotic. Healthy topic runs (every sample at the controller, RTF 1.00) travelled 0.68-1.41 m,
-# serial ones 1.08-1.77 m; the ratio bounds that spread, the hop ratio is the tight check.
+# serial ones 1.08-1.77 m, under the flywheel reading of the torque (the default then); the
+# ratio bounds that spread, the hop ratio is the tight check.
 DISTANCE_RATIO = (0.12, 3.0)
 STARVED_GAP = 0.25  # [s] an encoder gap this long: the host starved the link, one rerun
 
