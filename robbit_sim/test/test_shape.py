@@ -3,7 +3,7 @@ energy with T = 0, the disc as the A = B limit, compiled = numpy (docs/model.md)
 
 import math
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
@@ -75,9 +75,23 @@ def test_support_derivative_and_curvature_match_finite_differences(shape, phi):
 
 @settings(max_examples=50, deadline=None)
 @given(shape=ellipses(), phi0=st.floats(-1.5, 1.5), dphi=st.floats(-2.0, 2.0))
+# a 3:1 ellipse (the paper's Fig 3 flat ones) over 2 rad: one Gauss panel was 2.1e-10 m off
+@example(shape=Ellipse(0.375, 0.125, 0.0625), phi0=1.0, dphi=-2.0)
 def test_roll_distance_is_the_integral_of_sigma_y(shape, phi0, dphi):
-    ref = quad(lambda p: shape.support(math.sin(p), math.cos(p))[1], phi0, phi0 + dphi)[0]
-    assert shape.roll_distance(phi0, phi0 + dphi) == pytest.approx(ref, abs=1e-11)
+    ref = quad(
+        lambda p: shape.support(math.sin(p), math.cos(p))[1],
+        phi0,
+        phi0 + dphi,
+        epsabs=1e-14,
+        epsrel=1e-13,
+        limit=200,
+    )[0]
+    assert shape.roll_distance(phi0, phi0 + dphi) == pytest.approx(ref, abs=1e-12)
+    # the same over an array of intervals (each its own panel count)
+    starts = np.array([phi0, phi0, 0.0])
+    ends = np.array([phi0 + dphi, phi0 + 0.1 * dphi, 0.0])
+    one_by_one = [shape.roll_distance(a, b) for a, b in zip(starts, ends, strict=True)]
+    np.testing.assert_allclose(shape.roll_distance(starts, ends), one_by_one, rtol=0, atol=1e-15)
 
 
 def eq15(p, shape, torque):

@@ -113,7 +113,7 @@ N_OUT = 26
 N_PARAMS = 23
 
 # Gauss-Legendre rule of the ellipse's rolling distance (as robbit_sim.physics.shape)
-from robbit_sim.physics.shape import GAUSS_NODES, GAUSS_WEIGHTS  # noqa: E402
+from robbit_sim.physics.shape import GAUSS_NODES, GAUSS_REACH, GAUSS_WEIGHTS  # noqa: E402
 
 
 def map_vector(p) -> np.ndarray:
@@ -444,15 +444,24 @@ def _prestance(phi0, w0, torque, dzeta, pp, mode, out, j):
 
 @numba.njit(**_JIT)
 def _ellipse_roll(phi_start, phi_end, pp):
-    """Ellipse.roll_distance: a (sin phi_end - sin phi_start) - integral of k dphi [m]."""
+    """Ellipse.roll_distance: a (sin phi_end - sin phi_start) - integral of k dphi [m], on
+    the same Gauss panels (shape.gauss_panels)."""
     A2, B2 = pp[P_A2], pp[P_B2]
-    half = 0.5 * (phi_end - phi_start)
-    mid = 0.5 * (phi_end + phi_start)
+    panels = 1
+    ratio = math.sqrt(min(A2, B2) / max(A2, B2))
+    if ratio < 1.0:
+        reach = GAUSS_REACH * abs(phi_end - phi_start) / math.atanh(ratio)
+        panels = max(1, int(math.ceil(reach)))  # noqa: RUF046 - an int for range() under numba
+    half = (phi_end - phi_start) / (2 * panels)
     total = 0.0
-    for i in range(GAUSS_NODES.size):
-        ph = mid + half * GAUSS_NODES[i]
-        s, c = math.sin(ph), math.cos(ph)
-        total += math.sqrt(A2 * (s * s) + B2 * (c * c)) * GAUSS_WEIGHTS[i]
+    for j in range(panels):
+        mid = phi_start + (2 * j + 1) * half
+        part = 0.0
+        for i in range(GAUSS_NODES.size):
+            ph = mid + half * GAUSS_NODES[i]
+            s, c = math.sin(ph), math.cos(ph)
+            part += math.sqrt(A2 * (s * s) + B2 * (c * c)) * GAUSS_WEIGHTS[i]
+        total += part
     return pp[P_A] * (math.sin(phi_end) - math.sin(phi_start)) - half * total
 
 
