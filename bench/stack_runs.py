@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 import json
 import pathlib
+import shutil
 import subprocess
 import sys
 
@@ -21,7 +22,13 @@ LOCK_GAIN = (
 
 
 def run_stack(out: pathlib.Path, name: str, duration: float, args: list[str], timeout: float):
-    """One ``robbit-stack`` run of ``duration`` s into ``out/<name>.mcap``; its summary JSON."""
+    """One ``robbit-stack`` run of ``duration`` s into ``out/<name>.mcap``; its summary JSON.
+
+    A run of an earlier bench under the same name is replaced (the recorder refuses to
+    overwrite a bag, so a second `make bench` stopped here)."""
+    for old in (out / f'{name}.mcap', out / f'{name}.json'):
+        old.unlink(missing_ok=True)
+    shutil.rmtree(out / f'{name}.logs', ignore_errors=True)
     cmd = [
         'robbit-stack',
         '--duration', str(duration),
