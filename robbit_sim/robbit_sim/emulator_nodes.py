@@ -20,7 +20,6 @@ import threading
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from robbit_common import params as robbit_params
 from robbit_common.params import RobbitNode
@@ -87,9 +86,7 @@ class Epos2EmulatorNode(_EmulatorNode):
             HwMotorFeedback,
             'hw/motor/feedback',
             never_dispatched,
-            QoSProfile(
-                history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT
-            ),
+            contract_qos('hw/motor/feedback', 1),
             callback_group=PolledGroup(),
         )
         self.emulator = epos2_emulator.Epos2Emulator(

@@ -113,7 +113,7 @@ N_OUT = 26
 N_PARAMS = 23
 
 # Gauss-Legendre rule of the ellipse's rolling distance (as robbit_sim.physics.shape)
-from robbit_sim.physics.shape import GAUSS_NODES, GAUSS_REACH, GAUSS_WEIGHTS  # noqa: E402
+from robbit_sim.physics.shape import GAUSS_NODES, GAUSS_WEIGHTS, gauss_panel_count  # noqa: E402
 
 
 def map_vector(p) -> np.ndarray:
@@ -442,16 +442,15 @@ def _prestance(phi0, w0, torque, dzeta, pp, mode, out, j):
     return mode != MODE_HOLD and live
 
 
+_gauss_panel_count = numba.njit(**_JIT)(gauss_panel_count)
+
+
 @numba.njit(**_JIT)
 def _ellipse_roll(phi_start, phi_end, pp):
     """Ellipse.roll_distance: a (sin phi_end - sin phi_start) - integral of k dphi [m], on
     the same Gauss panels (shape.gauss_panels)."""
     A2, B2 = pp[P_A2], pp[P_B2]
-    panels = 1
-    ratio = math.sqrt(min(A2, B2) / max(A2, B2))
-    if ratio < 1.0:
-        reach = GAUSS_REACH * abs(phi_end - phi_start) / math.atanh(ratio)
-        panels = max(1, int(math.ceil(reach)))  # noqa: RUF046 - an int for range() under numba
+    panels = _gauss_panel_count(math.sqrt(A2), math.sqrt(B2), phi_end - phi_start)
     half = (phi_end - phi_start) / (2 * panels)
     total = 0.0
     for j in range(panels):

@@ -33,12 +33,14 @@ GAUSS_NODES, GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(24)
 GAUSS_REACH = 0.3  # panel length [rad] per unit of the strip's half-width
 
 
-def gauss_panels(semi_axis_x: float, semi_axis_y: float, span):
-    """Panels of the rolling-distance rule over |Δφ| = span [rad] (at least 1)."""
+def gauss_panel_count(semi_axis_x: float, semi_axis_y: float, span: float) -> int:
+    """Panels of the rolling-distance rule over one interval of |Δφ| = span [rad] (at least 1).
+
+    Plain scalar math: robbit_analysis' compiled return map jits this same function."""
     ratio = min(semi_axis_x, semi_axis_y) / max(semi_axis_x, semi_axis_y)
     if ratio >= 1.0:
-        return np.ones(np.shape(span), dtype=np.int64)
-    return np.maximum(1, np.ceil(GAUSS_REACH * np.abs(span) / math.atanh(ratio))).astype(np.int64)
+        return 1
+    return max(1, int(math.ceil(GAUSS_REACH * abs(span) / math.atanh(ratio))))  # noqa: RUF046
 
 
 class ContactShape(Protocol):
@@ -197,7 +199,8 @@ class Ellipse(_Shape):
             np.asarray(phi_start, dtype=float), np.asarray(phi_end, dtype=float)
         )
         start, end = phi_start.ravel(), phi_end.ravel()
-        panels = gauss_panels(self.semi_axis_x, self.semi_axis_y, end - start)
+        A, B = self.semi_axis_x, self.semi_axis_y
+        panels = np.array([gauss_panel_count(A, B, span) for span in end - start], np.int64)
         arc = np.empty(start.shape)
         for m in np.unique(panels):
             sel = panels == m
