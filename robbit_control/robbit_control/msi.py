@@ -10,9 +10,10 @@ the hold time (0.1 s in the experiment), the brake is released after its own del
 torque T is applied again.
 
 One :class:`MsiCycle` runs ``n`` independent robots at once (numpy arrays of shape ``(n,)``):
-the brake_trigger node uses ``n=1`` at every encoder sample, a parameter sweep uses ``n=900``
-at every physics step, so :meth:`MsiCycle.update` is a fixed handful of array operations and
-no Python loop over robots.
+a parameter sweep uses ``n=900`` at every physics step, so :meth:`MsiCycle.update` is a fixed
+handful of array operations and no Python loop over robots. The brake_trigger node uses ``n=1``
+at every encoder sample; one robot takes the same rule on Python floats (array operations on
+length-1 arrays cost ~1 µs each), and test_msi checks the two paths agree sample by sample.
 
 States per robot: CHARGING (torque T, brake released) → HOLD (torque 0, brake engaged until
 ``release_delay`` after the trigger, released afterwards) → CHARGING once ``hold_time`` has
@@ -226,6 +227,62 @@ class MsiCycle:
         :param omega_rel: flywheel speed relative to the body [rad/s], float or (n,)
         :return: :class:`MsiOutput` for this sample
         """
+        if self.n == 1:
+            return self._update_one(t, omega_rel)
+        return self._update_all(t, omega_rel)
+
+    def _update_one(self, t: float, omega_rel) -> MsiOutput:
+        """:meth:`_update_all` for one robot on Python floats: the same rule, step for step.
+
+        The brake_trigger node runs it at every encoder sample, where the ~20 array operations
+        of the vector path on length-1 arrays were the largest share of the node's CPU (27 µs
+        a sample against ~5 µs here; test_msi checks both paths agree sample by sample).
+        """
+        if type(omega_rel) is not float:
+            omega_rel = np.asarray(omega_rel, dtype=float).reshape(-1)[0].item()
+        dzeta = self._gain * omega_rel
+        if self._fresh or self._discharging:  # only after a reset or a missed lock
+            self._discharge(t, np.full(1, dzeta))
+        phase, t_charge, limit = self.phase, self.t_charge, self._limit[0]
+        if math.isnan(t_charge[0]):  # torque-on time of a robot that has not started yet
+            t_charge[0] = t
+        since = t - self.t_trigger[0]
+        ph = int(phase[0])
+        if ph == HOLD and since >= self._hold - TIME_EPS:  # HOLD over: charging from here
+            ph = CHARGING
+            t_charge[0] = t
+            if dzeta >= limit:  # the brake did not take the impulse: spin down, then charge
+                ph = DISCHARGING
+                self._resume[0] = MISSED_RESUME * limit
+                self.missed[0] += 1
+                self._discharging = True
+        fired = ph == CHARGING and dzeta >= limit and math.isfinite(dzeta)
+        if fired:
+            ph = HOLD
+            self.t_trigger[0] = t
+            since = 0.0
+            self.hop[0] += 1
+            self.impulse[0] = dzeta
+            self.stance_time[0] = t - t_charge[0]
+        phase[0] = ph
+        holding = ph == HOLD
+        torque = 0.0 if holding else self._torque[0]
+        if self._discharging and ph == DISCHARGING:
+            torque = -torque
+        return MsiOutput(
+            torque=np.array((torque,)),
+            brake=np.array((fired or (holding and since < self._release - TIME_EPS),)),
+            triggered=np.array((fired,)),
+            impulse=self.impulse.copy(),
+            stance_time=self.stance_time.copy(),
+            hop=self.hop.copy(),
+            dzeta=np.array((dzeta,)),
+            phase=phase.copy(),
+            missed=self.missed.copy(),
+        )
+
+    def _update_all(self, t: float, omega_rel) -> MsiOutput:
+        """:meth:`update` for ``n`` robots: a fixed handful of array operations."""
         dzeta = self._gain * np.asarray(omega_rel, dtype=float)
         if dzeta.shape != (self.n,):
             dzeta = np.broadcast_to(dzeta, (self.n,))

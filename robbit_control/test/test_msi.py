@@ -1,5 +1,6 @@
 """MSI cycle (robbit_control.msi), plain pytest: timing of trigger, hold, release; validation;
-the vectorised form agrees with n independent scalar cycles."""
+the vectorised form agrees with n independent scalar cycles, and one robot's float path
+(n=1, the node's) with the vector path."""
 
 import numpy as np
 import pytest
@@ -134,6 +135,66 @@ def test_vectorised_batch_equals_independent_scalar_cycles():
             assert s.hop[0] == out.hop[i]
         omega = np.where(out.triggered, 0.0, omega + out.torque / 1.5e-3 * 1e-3)
     assert out.hop.min() >= 1  # every robot braked at least once
+
+
+OUTPUT_FIELDS = (
+    'torque',
+    'brake',
+    'triggered',
+    'impulse',
+    'stance_time',
+    'hop',
+    'dzeta',
+    'phase',
+    'missed',
+)
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_one_robot_float_path_equals_the_vector_path(seed):
+    """n=1 runs on Python floats, n=2 on arrays: both robots of the pair get the single
+    robot's input, and every output field must agree at every sample, through triggers,
+    missed locks (the speed kept past the limit), fresh stances past the limit (reset),
+    parameter swaps and NaN/inf samples."""
+    rng = np.random.default_rng(seed)
+    params = MsiParams(torque=0.16, impulse_limit=0.058, release_delay=0.05, impulse_gain=GAIN)
+    one, pair = MsiCycle(params, n=1), MsiCycle(params, n=2)
+    omega, kinds = 0.0, set()
+    for k in range(6000):
+        t = k * DT
+        event = rng.random()
+        if event < 0.002:
+            keep = bool(rng.integers(2))
+            one.reset(keep_hops=keep)
+            pair.reset(keep_hops=keep)
+            kinds.add('reset')
+        elif event < 0.003:
+            swap = MsiParams(
+                torque=float(rng.uniform(0.1, 0.3)),
+                impulse_limit=float(rng.uniform(0.04, 0.07)),
+                release_delay=0.05,
+                impulse_gain=GAIN,
+            )
+            one.params, pair.params = swap, swap
+        sample = omega
+        if event > 0.998:
+            sample = float(rng.choice([np.nan, np.inf, -np.inf]))
+        a, b = one.update(t, sample), pair.update(t, np.full(2, sample))
+        for name in OUTPUT_FIELDS:
+            x, y = getattr(a, name), getattr(b, name)
+            assert x.shape == (1,) and x.dtype == y.dtype, (k, name)
+            np.testing.assert_array_equal(x, y[:1], err_msg=f'sample {k}: {name}')
+            np.testing.assert_array_equal(y[:1], y[1:], err_msg=f'sample {k}: {name}')
+        kinds.update({'trigger'} if a.triggered[0] else set())
+        kinds.update({'discharging'} if a.phase[0] == DISCHARGING else set())
+        kinds.update({'missed'} if a.missed[0] > 0 else set())
+        if a.triggered[0] and rng.random() < 0.3:
+            omega += 5.0  # the lock failed: still past the limit when the hold ends
+        elif a.triggered[0]:
+            omega = 0.0
+        else:
+            omega += float(a.torque[0]) / 1.5e-3 * DT * rng.uniform(0.5, 1.5)
+    assert {'reset', 'trigger', 'discharging', 'missed'} <= kinds
 
 
 def test_update_is_cheap_for_a_sweep_batch():
