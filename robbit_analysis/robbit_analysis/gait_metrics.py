@@ -81,7 +81,7 @@ GAIT_METRICS_PARAMETERS = (
     ),
     ParamSpec(
         'poll_period',
-        0.005,
+        0.05,
         '',
         'sim/state and mocap/pose are taken in batches this often [s] (wall time)',
         0.001,

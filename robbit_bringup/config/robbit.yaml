@@ -31,7 +31,7 @@
     publish_period: 1.0          # [s] sim time
     latency: 0.1                 # [s] the window ends this long before now
     source: auto                 # auto (mocap/pose if it arrives, else sim/state) | mocap | sim
-    poll_period: 0.005           # [s] wall clock: sim/state, mocap/pose, brakes taken this often
+    poll_period: 0.05            # [s] wall clock: sim/state, mocap/pose, brakes taken this often
     history_depth: 1000          # subscription history [messages]: 1 s of 1 kHz states
 
 # sim_node and mocap_node: every parameter (descriptions: robbit_sim/config/*.yaml,
