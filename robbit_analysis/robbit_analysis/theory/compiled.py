@@ -113,7 +113,12 @@ N_OUT = 26
 N_PARAMS = 23
 
 # Gauss-Legendre rule of the ellipse's rolling distance (as robbit_sim.physics.shape)
-from robbit_sim.physics.shape import GAUSS_NODES, GAUSS_WEIGHTS, gauss_panel_count  # noqa: E402
+from robbit_sim.physics.shape import (  # noqa: E402
+    GAUSS_NODES,
+    GAUSS_WEIGHTS,
+    gauss_panel_count,
+    gauss_panel_length,
+)
 
 
 def map_vector(p) -> np.ndarray:
@@ -443,14 +448,16 @@ def _prestance(phi0, w0, torque, dzeta, pp, mode, out, j):
 
 
 _gauss_panel_count = numba.njit(**_JIT)(gauss_panel_count)
+_gauss_panel_length = numba.njit(**_JIT)(gauss_panel_length)
 
 
 @numba.njit(**_JIT)
 def _ellipse_roll(phi_start, phi_end, pp):
     """Ellipse.roll_distance: a (sin phi_end - sin phi_start) - integral of k dphi [m], on
-    the same Gauss panels (shape.gauss_panels)."""
+    the same Gauss panels (shape.gauss_panel_length, shape.gauss_panel_count)."""
     A2, B2 = pp[P_A2], pp[P_B2]
-    panels = _gauss_panel_count(math.sqrt(A2), math.sqrt(B2), phi_end - phi_start)
+    length = _gauss_panel_length(math.sqrt(A2), math.sqrt(B2))
+    panels = int(_gauss_panel_count(phi_end - phi_start, length))
     half = (phi_end - phi_start) / (2 * panels)
     total = 0.0
     for j in range(panels):

@@ -30,17 +30,21 @@ SHAPE_KINDS = ('disc', 'ellipse')
 # |Δφ| ≤ 2 rad (one panel for everything as round as 0.24 x 0.18 over a stance; 2 for the
 # paper's 3:1 Fig 3 ellipses, where one panel was 2e-10 m off).
 GAUSS_NODES, GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(24)
-GAUSS_REACH = 0.3  # panel length [rad] per unit of the strip's half-width
+GAUSS_REACH = 0.3  # a panel is at most (the strip half-width) / GAUSS_REACH long [rad]
 
 
-def gauss_panel_count(semi_axis_x: float, semi_axis_y: float, span: float) -> int:
-    """Panels of the rolling-distance rule over one interval of |Δφ| = span [rad] (at least 1).
-
-    Plain scalar math: robbit_analysis' compiled return map jits this same function."""
+def gauss_panel_length(semi_axis_x: float, semi_axis_y: float) -> float:
+    """Longest panel [rad] of the rolling-distance rule for these semi-axes (inf: a circle)."""
     ratio = min(semi_axis_x, semi_axis_y) / max(semi_axis_x, semi_axis_y)
     if ratio >= 1.0:
-        return 1
-    return max(1, int(math.ceil(GAUSS_REACH * abs(span) / math.atanh(ratio))))  # noqa: RUF046
+        return math.inf
+    return math.atanh(ratio) / GAUSS_REACH
+
+
+def gauss_panel_count(span, panel_length: float):
+    """Panels over an interval of |Δφ| = span [rad], at least 1 (a float; elementwise for an
+    array). numpy ufuncs only: robbit_analysis' compiled return map jits this same function."""
+    return np.maximum(1.0, np.ceil(np.abs(span) / panel_length))
 
 
 class ContactShape(Protocol):
@@ -199,8 +203,8 @@ class Ellipse(_Shape):
             np.asarray(phi_start, dtype=float), np.asarray(phi_end, dtype=float)
         )
         start, end = phi_start.ravel(), phi_end.ravel()
-        A, B = self.semi_axis_x, self.semi_axis_y
-        panels = np.array([gauss_panel_count(A, B, span) for span in end - start], np.int64)
+        panel_length = gauss_panel_length(self.semi_axis_x, self.semi_axis_y)
+        panels = gauss_panel_count(end - start, panel_length).astype(np.int64)
         arc = np.empty(start.shape)
         for m in np.unique(panels):
             sel = panels == m
