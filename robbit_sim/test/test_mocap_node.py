@@ -153,28 +153,43 @@ def test_csv_replay_reproduces_the_file(ros_processes, test_node, tmp_path):
             'csv_path': str(path),
             'rigid_body': 'robbit',
             'replay_rate': 0.5,
+            'loop': True,
         },
     )
     test_node.wait_for_publishers(pose_sub)
     test_node.wait_for_subscribers(clock_pub)
-    # drive the node's clock from 10 s in 1 ms steps until every pose is in. The replay starts
+    # The replay loops, and one whole loop is checked. The first one may be cut at its start:
+    # the test's reader seeing the node's writer does not mean that writer has matched the
+    # reader yet, and best-effort poses sent before then reach nobody (on a loaded host a fresh
+    # clone's `make test` lost the first of 56 poses that way and waited for ever).
+    expected = list(np.flatnonzero(valid))
+
+    def one_loop():
+        indices = [round(r.pose.position.x / 0.01) - 1 for r in received]
+        starts = [k for k, i in enumerate(indices) if i == expected[0]]
+        for k in starts:
+            if len(indices) >= k + len(expected):
+                return received[k : k + len(expected)]
+        return None
+
+    # drive the node's clock from 10 s in 1 ms steps until a whole loop is in. The replay starts
     # when the node first sees the clock, which on a loaded host can be a few hundred ms of
-    # this clock late (a fixed 0.8 s of clock once stopped short of the last frames), so the
-    # clock runs on until the poses are in, for 20 s of wall time at most.
+    # this clock late, so the clock runs on until then, for 20 s of wall time at most.
     t_ns = 10_000_000_000
     deadline = time.monotonic() + 20.0
-    while len(received) < valid.sum() and time.monotonic() < deadline:
+    while one_loop() is None and time.monotonic() < deadline:
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(t_ns, 1_000_000_000)
         clock_pub.publish(msg)
         test_node.executor.spin_once(timeout_sec=0.002)
         t_ns += 1_000_000
-    test_node.spin_until(lambda: len(received) >= valid.sum(), timeout=5, what='all poses')
+    loop = one_loop()
+    assert loop is not None, f'no whole replay loop in {len(received)} poses'
     assert mocap.alive()
-    indices = [round(r.pose.position.x / 0.01) - 1 for r in received]
-    assert indices == list(np.flatnonzero(valid))  # every tracked frame once, in order
-    first = ns(received[0].header.stamp)
-    for r, i in zip(received, indices):
+    indices = [round(r.pose.position.x / 0.01) - 1 for r in loop]
+    assert indices == expected  # every tracked frame once, in order
+    first = ns(loop[0].header.stamp)
+    for r, i in zip(loop, indices):
         assert r.header.frame_id == 'world'
         # original timing (scaled by replay_rate 0.5), on the node's (sim) clock
         assert ns(r.header.stamp) - first == pytest.approx(times[i] / 0.5 * 1e9, abs=1e3)
