@@ -176,3 +176,30 @@ def test_v2_core_answers_a_v2_frame():
     core.receive(vectors.V2_READ_STATUSWORD, 0.0)
     [frame] = framing.V2Decoder().feed(core.transmit(0.0))
     assert framing.parse_answer(frame.data) == (0, bytes.fromhex('40 01 00 00'))
+
+
+def test_a_three_word_write_object_writes_a_one_or_two_byte_object(host):
+    """Issue 22: WriteObject is 4 words (Len-1 = 3); some open-source EPOS libraries send 3
+    (Len-1 = 2: index, subindex + node, 2 data bytes) for 1- and 2-byte objects. The frame is
+    length-delimited and CRC-checked, so the drive has every word; it takes them as the write
+    zero-filled to 4 bytes (what maxon's library sends), as an expedited SDO write of that size.
+    A write whose data cannot hold the object is refused with CiA 301's length abort."""
+
+    def short_write(index, subindex, data: bytes):
+        payload = framing.read_request(index, subindex, 1) + data
+        frame = framing.encode_v1(0x11, payload)
+        assert frame[1] == len(payload) // 2 - 1  # Len-1 on the wire
+        return framing.parse_answer(host.transaction(frame))[0]
+
+    assert short_write(0x6060, 0, bytes.fromhex('FD 00')) == od.ERR_NONE  # INT8: -3
+    assert host.read(od.MODES_OF_OPERATION_DISPLAY) == (0, -3)
+    assert short_write(0x6040, 0, bytes.fromhex('06 00')) == od.ERR_NONE  # UINT16 controlword
+    assert od.device_state(host.read(od.STATUSWORD)[1]) == od.READY_TO_SWITCH_ON
+    assert short_write(0x2030, 0, bytes.fromhex('F4 01')) == od.ERR_NONE  # INT16: 500 mA
+    assert host.read(od.CURRENT_SETTING_VALUE) == (0, 500)
+    # a 4-byte object needs the 4 data bytes; no data word at all is no write either
+    assert short_write(0x6410, 0x04, bytes.fromhex('10 27')) == od.ERR_LENGTH_TOO_LOW
+    assert short_write(0x6040, 0, b'') == od.ERR_LENGTH_TOO_LOW
+    assert short_write(0x6040, 0, bytes(6)) == od.ERR_LENGTH_TOO_HIGH
+    # the protocol's own 4-word frame is unchanged
+    assert host.write(od.CONTROLWORD, 0x000F) == 0

@@ -170,6 +170,11 @@ ERR_OBJECT_DOES_NOT_EXIST = 0x06020000
 ERR_PARAMETER_INCOMPATIBLE = 0x06040043
 ERR_INTERNAL_INCOMPATIBLE = 0x06040047
 ERR_HARDWARE = 0x06060000
+# CiA 301 SDO aborts for a service parameter whose length does not fit the object (the EPOS2's
+# RS232 commands carry SDO services; these codes are CiA 301's, their use by the EPOS2 on a
+# short WriteObject is unverified: docs/hardware.md, checks to make on the robot)
+ERR_LENGTH_TOO_HIGH = 0x06070012
+ERR_LENGTH_TOO_LOW = 0x06070013
 ERR_SUBINDEX_DOES_NOT_EXIST = 0x06090011
 ERR_VALUE_RANGE = 0x06090030
 ERR_VALUE_TOO_HIGH = 0x06090031
@@ -199,6 +204,8 @@ ABORT_CODES = {
     ERR_PARAMETER_INCOMPATIBLE: 'general parameter incompatibility',
     ERR_INTERNAL_INCOMPATIBLE: 'general internal incompatibility',
     ERR_HARDWARE: 'access failed due to hardware error',
+    ERR_LENGTH_TOO_HIGH: 'data type does not match, length of service parameter too high',
+    ERR_LENGTH_TOO_LOW: 'data type does not match, length of service parameter too low',
     ERR_SUBINDEX_DOES_NOT_EXIST: 'subindex does not exist',
     ERR_VALUE_RANGE: 'value range exceeded',
     ERR_VALUE_TOO_HIGH: 'value too high',

@@ -204,12 +204,17 @@ class Epos2Drive:
         return self.values[obj.key]
 
     def write(self, index: int, subindex: int, data: bytes) -> int:
-        """Abort code of WriteObject."""
+        """Abort code of WriteObject; ``data`` the data bytes the frame carried (4 in the
+        protocol's 4-word frame, 2 in a 3-word one: enough for a 1- or 2-byte object, whose
+        missing upper bytes are the zeros maxon's own library sends)."""
         obj, code = self._lookup(index, subindex)
         if obj is None:
             return code
         if obj.access == 'ro':
             return od.ERR_READ_ONLY
+        if len(data) < obj.size:
+            return od.ERR_LENGTH_TOO_LOW  # a 3-word write to a 4-byte object
+        data = bytes(data).ljust(4, b'\x00')
         value = od.decode(obj, data)
         if obj.size < 4 and any(data[obj.size : 4]):
             # upper bytes set: the value does not fit the object's type
@@ -494,8 +499,15 @@ class Epos2Core:
             code, value = self.drive.read(index, subindex)
             return framing.read_answer(code, value)
         if opcode == framing.OP_WRITE_OBJECT:
-            if len(data) != 8:
-                return framing.write_answer(od.ERR_COMMAND_SPECIFIER)
+            # The protocol's WriteObject is 4 words (index, subindex + node, 4 data bytes); some
+            # open-source EPOS libraries send 3 (2 data bytes) for 1- and 2-byte objects. The
+            # frame layer is length-delimited and CRC-checked, so the drive has the words; like
+            # an expedited SDO write, it takes them when they hold the object (hardware.md,
+            # "Open items": to confirm on the robot). No data word, or more than 4: refused.
+            if len(data) <= 4:
+                return framing.write_answer(od.ERR_LENGTH_TOO_LOW)
+            if len(data) > 8:
+                return framing.write_answer(od.ERR_LENGTH_TOO_HIGH)
             index, subindex, node, value = framing.parse_object_request(data)
             if node not in (0, self.node_id):
                 return framing.write_answer(od.ERR_NODE_ID)
