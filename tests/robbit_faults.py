@@ -24,6 +24,7 @@ import pathlib
 import re
 import signal
 import subprocess
+import sys
 import time
 
 from robbit_common.testing import claim_domain_id, resolve_executable
@@ -45,6 +46,9 @@ RECORDED = (
 )
 FLUSH_PERIOD = 1.0  # [s] the recorder's flush period: what a killed recorder may lose
 STALL_RUN = 30.0  # [s] of sim time of a stall try
+STEAL_RUN = 30.0  # [s] of sim time of a steal try
+STEAL_HOG = pathlib.Path(__file__).with_name('steal_hog.py')
+LOCK_GAIN = 3e-3 * 1.5e-3 / 4.5e-3  # I_S*I_R/(I_S+I_R) of robbit.yaml [kg*m^2]
 
 
 @dataclass
@@ -57,7 +61,9 @@ class FaultResult:
     lost: int = 0  # messages missing from the bag (publishers' counts - bag)
     lost_reported: int = 0  # of them, reported by the recorder / the summary
     allowed_loss: int = 0  # unflushed messages a killed recorder may take with it
+    trips: int = 0  # watchdog and stale-encoder trips, where the class allows none (steal)
     notes: list[str] = field(default_factory=list)
+    figures: dict = field(default_factory=dict)  # what a class measured (steal: RTF, impulses)
 
     @property
     def silent_loss(self) -> int:
@@ -65,7 +71,13 @@ class FaultResult:
 
     @property
     def survived(self) -> bool:
-        return self.reported and self.torque_zero and self.bag_readable and not self.silent_loss
+        return (
+            self.reported
+            and self.torque_zero
+            and self.bag_readable
+            and not self.silent_loss
+            and not self.trips
+        )
 
 
 class StackRun:
@@ -393,6 +405,123 @@ def stall(where: pathlib.Path, cases=None) -> list[FaultResult]:
         missed = run.log('brake_trigger').count('did not lock')
         summary = run.summary() or {}
         result.notes.append(f'exit {code}, missed locks {missed}, health {summary.get("health")}')
+        results.append(result)
+    return results
+
+
+def lock_impulses(bag: pathlib.Path, gain: float = LOCK_GAIN) -> list[float]:
+    """The impulse at each brake lock, sim truth: gain * |flywheel speed| on the last sim/state
+    before each brake_locked rising edge [N*m*s] (rosbags)."""
+    from rosbags.highlevel import AnyReader
+
+    locks, previous = [], None
+    with AnyReader([bag]) as reader:
+        states = [c for c in reader.connections if c.topic == '/robbit/sim/state']
+        for connection, _t, raw in reader.messages(connections=states):
+            msg = reader.deserialize(raw, connection.msgtype)
+            if previous is not None and msg.brake_locked and not previous.brake_locked:
+                locks.append(gain * abs(previous.flywheel_velocity))
+            previous = msg
+    return locks
+
+
+def impulse_limit(bag: pathlib.Path) -> float | None:
+    """brake_trigger's impulse_limit from the bag's robbit metadata (the run's parameters)."""
+    from mcap.reader import make_reader
+
+    with open(bag, 'rb') as handle:
+        for record in make_reader(handle).iter_metadata():
+            if record.name == 'robbit':
+                params = json.loads(record.metadata.get('parameters', '{}'))
+                section = params.get('/robbit/brake_trigger', {}).get('ros__parameters', {})
+                return section.get('impulse_limit')
+    return None
+
+
+def steal_hog(percent: float, seconds: float, tree: int, cpu: int | None = None, seed=None):
+    """tests/steal_hog.py as a process: a CPU's descheduling for ``seconds``, the threads of
+    process ``tree`` (the stack and its nodes) that ran on it held there."""
+    cmd = [sys.executable, str(STEAL_HOG), '--percent', str(percent), '--seconds', str(seconds)]
+    cmd += ['--tree', str(tree)]
+    if cpu is not None:
+        cmd += ['--cpu', str(cpu)]
+    if seed is not None:
+        cmd += ['--seed', str(seed)]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def can_steal() -> str:
+    """'' when this host lets a process take SCHED_FIFO (the hog needs it), else why not."""
+    probe = subprocess.run(
+        [sys.executable, str(STEAL_HOG), '--percent', '1', '--seconds', '0'],
+        capture_output=True,
+        text=True,
+    )
+    return '' if probe.returncode == 0 else (probe.stdout.strip() or probe.stderr.strip())
+
+
+def steal(
+    where: pathlib.Path, percent: float = 10.0, runs: int = 1, duration: float = STEAL_RUN
+) -> list[FaultResult]:
+    """A CPU's descheduling through realtime runs: the hypervisor's steal, reproduced by a
+    SCHED_FIFO hog pinned to one CPU (a random one each time) for 20-80 ms at random times,
+    ``percent`` % of one CPU in all (tests/steal_hog.py), the graph's threads that ran on the
+    stalled CPU held there as on a descheduled vCPU. What stalls together survives: the
+    control path runs on one CPU, so a stall of it freezes the whole chain, and the sim makes
+    the time good at a bounded rate. Survived: the run finished normally with no watchdog
+    or stale-encoder trip, the torque zero at the end, the bag whole. The figures of the
+    issue-22 target (RTF, impulse at the lock against the limit, host steal) are in
+    ``figures`` and the notes."""
+    results = []
+    for index in range(runs):
+        what = f'{percent:g} % of one CPU in 20-80 ms stalls, {duration:g} s run {index + 1}'
+        result = FaultResult('steal (a CPU descheduled)', what)
+        run = StackRun(where, f'steal_{index}', duration)
+        run.connected()
+        hog = steal_hog(percent, duration, run.proc.pid, seed=index)
+        code = run.wait()
+        try:
+            hog_out, _ = hog.communicate(timeout=duration + 30)
+        except subprocess.TimeoutExpired:
+            hog.kill()
+            hog_out, _ = hog.communicate()
+        out = run.output()
+        summary = run.summary() or {}
+        health = summary.get('health', {})
+        result.trips = sum(
+            health.get(k) or 0
+            for k in ('watchdog_trips', 'stale_encoder_trips', 'wall_watchdog_trips')
+        )
+        try:
+            stalls = json.loads(hog_out.strip().splitlines()[-1])
+        except (ValueError, IndexError):
+            stalls = {'error': hog_out.strip()[-300:]}
+        result.reported = code == 0 and 'health:' in out and stalls.get('stalls', 0) > 0
+        last = check_bag(result, run)
+        _torque_zero(result, run, last, killed='')
+        figures = {
+            'rtf': summary.get('realtime_factor'),
+            'trips': result.trips,
+            'host_steal': health.get('host_steal'),
+            'sched_gap_max_ms': health.get('sched_gap_max_ms'),
+            'slips': health.get('slips'),
+            'slipped_ms': health.get('slipped_ms'),
+            'hog': stalls,
+        }
+        if result.bag_readable:
+            limit = impulse_limit(run.bag)
+            locks = lock_impulses(run.bag)[2:]  # after the first two hops, as test_stack
+            if limit and locks:
+                errors = [100.0 * (impulse / limit - 1.0) for impulse in locks]
+                figures.update(lock_min=min(errors), lock_max=max(errors), locks=len(locks))
+        result.figures = figures
+        low, high = figures.get('lock_min', math.nan), figures.get('lock_max', math.nan)
+        result.notes.append(
+            f'exit {code}, RTF {figures["rtf"] or math.nan:.3f}, trips {result.trips}, host '
+            f'steal {figures["host_steal"] or math.nan:.1f} %, lock impulse {low:+.2f} .. '
+            f'{high:+.2f} % of the limit, slips {figures["slips"]}, gaps '
+            f'{figures["sched_gap_max_ms"]}, hog {stalls}'
+        )
         results.append(result)
     return results
 

@@ -6,8 +6,9 @@ torque goes to zero where it must, the bag is readable up to the fault and nothi
 that was not reported), a second graph in the domain (refused; a foreign /clock stops the run
 with an ERROR), a CPU hog beside the graph (the run degrades but reports it, nothing lost
 silently), a stall (SIGSTOP/SIGCONT of the whole graph for 25 s, of brake_trigger for 5 s:
-the robot hops again afterwards), and bad values (NaN / inf / out of range) on every topic
-(the graph lives on).
+the robot hops again afterwards), a CPU's descheduling (steal: a SCHED_FIFO hog on one CPU for
+20-80 ms at random times, 10 % of one CPU, the graph's threads on it held there: no trip, issue
+22), and bad values (NaN / inf / out of range) on every topic (the graph lives on).
 Bad files and serial faults: tests/test_faults_inputs.py, robbit_sim/test (serial links).
 """
 
@@ -61,6 +62,15 @@ def test_a_stalled_graph_or_node_recovers_and_the_robot_hops_again(where):
     assert not failed
 
 
+def test_a_descheduled_cpu_trips_nothing(where):
+    why = faults.can_steal()
+    if why:
+        pytest.skip(f'the steal hog needs SCHED_FIFO: {why}')
+    (result,) = faults.steal(where)
+    FOUND.append(result)
+    assert result.survived, (result.trips, result.notes)
+
+
 def test_bad_values_on_every_topic_leave_the_graph_running(where):
     results = faults.bad_values(where)
     FOUND.extend(results)
@@ -74,4 +84,5 @@ def test_fault_table(where):
     table = faults.table(faults.summarize(FOUND))
     (where / 'fault_table.txt').write_text(table + '\n')
     print(table)
-    assert len({r.fault for r in FOUND}) == 5, table
+    classes = 5 if faults.can_steal() else 4  # steal needs the right to SCHED_FIFO
+    assert len({r.fault for r in FOUND}) == classes + 1, table
