@@ -44,7 +44,7 @@
     realtime_catchup: 1.25                # [1] [1, 4] after a stall, at most this x the clock
     realtime_max_lag: 0.1                 # [s] [0, 10] further behind: a counted slip
     lockstep_timeout: 1.0                 # [s] [0.001, 600]
-    lockstep_command_delay: 4             # [periods] [0, 100]
+    lockstep_command_delay: 4             # [periods] [0, 100] read-only
     lockstep_resend_period: 0.05          # [s] [0.001, 10]
     autostart: true
     wait_for_clock_subscribers: 0         # [0, 1000] hold t = 0 until /clock has this many

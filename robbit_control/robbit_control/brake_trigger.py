@@ -57,6 +57,8 @@ from robbit_control.msi import MsiParams, impulse_gain
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, EncoderState, MotorCommand
 
 STALE_BRAKE_STATES = ('release', 'engage')
+SETPOINT_HEARTBEAT = 0.02  # [s, sim time]
+MAX_ENCODER_TIMEOUT = 0.5  # [s, sim time]
 MIN_PULSE_SEPARATION_US = 20
 # The contract's QoS (reliable); the writer keeps 100 samples until every reader acked them, so
 # a reader that takes in batches (the recorder) gets every command even at 1 kHz (lockstep).
@@ -127,7 +129,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self.create_subscription(EncoderState, 'encoder', self._on_encoder, SAMPLE_READER_QOS)
         self.create_service(SetBool, '~/enable', self._on_enable)
         # Staleness in sim time: a node-clock timer (DDS deadlines count wall time).
-        self.create_timer(max(0.001, value('encoder_timeout').value / 4.0), self._check_encoder)
+        self._encoder_timer = self._encoder_check_timer(value('encoder_timeout').value)
         # ... and in wall time, which still runs when the clock stops (10 Hz, no per-sample work)
         self._wall_watch = StallWatch(value('encoder_wall_timeout').value)
         self.create_timer(
@@ -312,9 +314,11 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             'encoder_timeout',
             0.05,
             'no encoder sample for this long [s, sim time]: torque 0, brake to stale_brake '
-            '(the motor_driver watchdog timeout; a real EPOS2 on RS232 samples every ~10 ms)',
+            '(the motor_driver watchdog timeout; a real EPOS2 on RS232 samples every ~10 ms); '
+            f'at most {MAX_ENCODER_TIMEOUT:g} s: the torque charges the flywheel past the '
+            'trigger speed in ~0.25 s, a longer timeout would leave a stance unwatched',
             low=0.002,
-            high=10.0,
+            high=MAX_ENCODER_TIMEOUT,
         )
         declare(
             self,
@@ -335,9 +339,10 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         declare(
             self,
             'setpoint_heartbeat',
-            0.02,
+            SETPOINT_HEARTBEAT,
             'send the torque setpoint when it changes and at least this often [s, sim time]; '
-            'below motor_driver watchdog_timeout; 0: at every encoder sample (lockstep)',
+            'below encoder_timeout and motor_driver watchdog_timeout (the stack checks that '
+            'one at start); 0: at every encoder sample (lockstep)',
             low=0.0,
             high=1.0,
         )
@@ -356,6 +361,16 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         if not result.successful:
             return result
         get = lambda name: pending(self, params, name)  # noqa: E731
+        heartbeat, timeout = get('setpoint_heartbeat'), get('encoder_timeout')
+        if heartbeat is not None and timeout is not None and heartbeat >= timeout:
+            # the same rule at start-up and at run time (1.0 s was accepted: 173 of 202 motor
+            # states tripped): the setpoint stream is the driver's watchdog feed
+            return SetParametersResult(
+                successful=False,
+                reason=f'setpoint_heartbeat {heartbeat:g} s must stay below encoder_timeout '
+                f"{timeout:g} s (the control path's watchdog budget, as motor_driver "
+                'watchdog_timeout)',
+            )
         engage, release = get('servo_engage_us'), get('servo_release_us')
         if None not in (engage, release) and abs(engage - release) < MIN_PULSE_SEPARATION_US:
             return SetParametersResult(
@@ -379,6 +394,9 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
                 'rad/s: the brake would never fire',
             )
         return SetParametersResult(successful=True)
+
+    def _encoder_check_timer(self, timeout: float):
+        return self.create_timer(max(0.001, timeout / 4.0), self._check_encoder)
 
     def _msi_params(self, values: dict | None = None) -> MsiParams:
         if values is None:
@@ -412,6 +430,11 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             'inertia_flywheel',
         }:
             self.logic.cycle.compensation = self._compensation()
+        if 'encoder_timeout' in names:  # the check runs at a quarter of the timeout
+            self.destroy_timer(self._encoder_timer)
+            self._encoder_timer = self._encoder_check_timer(
+                self.get_parameter('encoder_timeout').value
+            )
         if 'encoder_wall_timeout' in names:
             self._wall_watch.timeout = self.get_parameter('encoder_wall_timeout').value
         if 'setpoint_heartbeat' in names:

@@ -48,6 +48,8 @@ STATUSWORD_FAULT = 0x0008  # CiA 402 statusword bit 3
 
 
 NODE_NAME = 'motor_driver'
+WATCHDOG_TIMEOUT = 0.05  # [s, sim time] the setpoint watchdog (also brake_trigger's budget)
+COMMAND_HEARTBEAT = 0.02  # [s, sim time]
 WALL_CHECK_PERIOD = 0.1  # s of wall time between two checks of the wall-time watchdog
 
 
@@ -176,7 +178,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         declare(
             self,
             'watchdog_timeout',
-            0.05,
+            WATCHDOG_TIMEOUT,
             'zero current when no valid setpoint came for this long [s, sim time]',
             low=0.001,
             high=10.0,
@@ -193,9 +195,9 @@ class MotorDriver(CountedPublishers, RobbitNode):
         declare(
             self,
             'command_heartbeat',
-            0.02,
-            'send the motor current when it changes and at least this often [s, sim time]; '
-            '0: for every setpoint (lockstep)',
+            COMMAND_HEARTBEAT,
+            'send the motor current when it changes and at least this often [s, sim time], '
+            'below watchdog_timeout; 0: for every setpoint (lockstep)',
             low=0.0,
             high=1.0,
         )
@@ -217,6 +219,16 @@ class MotorDriver(CountedPublishers, RobbitNode):
             return result
         if pending(self, params, 'motor_direction') == 0:
             return SetParametersResult(successful=False, reason='motor_direction must be +1 or -1')
+        # the same rule at start-up and at run time: a heartbeat at or past the watchdog
+        # timeout trips the watchdog between two heartbeats (the drive's current then drops)
+        heartbeat = pending(self, params, 'command_heartbeat')
+        timeout = pending(self, params, 'watchdog_timeout')
+        if heartbeat is not None and timeout is not None and heartbeat >= timeout:
+            return SetParametersResult(
+                successful=False,
+                reason=f'command_heartbeat {heartbeat:g} s must stay below watchdog_timeout '
+                f'{timeout:g} s',
+            )
         return SetParametersResult(successful=True)
 
     def _model(self) -> MotorModel:

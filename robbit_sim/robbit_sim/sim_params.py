@@ -330,9 +330,11 @@ NODE_SPECS = (
         'periods',
         'lockstep: the hw/motor/command answering the feedback of period k takes effect at the '
         'boundary k + this (servo commands: at least one period); up to this many samples are '
-        'in flight, so the handshake is not one DDS round trip per period; 0: at once',
+        'in flight, so the handshake is not one DDS round trip per period; 0: at once; '
+        'read-only (the handshake and two runs being identical rest on it)',
         0,
         100,
+        True,
     ),
     ParamSpec(
         'lockstep_resend_period',
