@@ -2,25 +2,35 @@
 
 Runs (each a real stack: every node its own process, the recorder and mocap included):
 - realtime, `--hardware sim`, --duration s (default 60);
-- lockstep twice, --lockstep-duration s each (default 20): its real-time factor, and whether
-  the two runs give bit-identical brake stamps;
-- realtime, `--hardware emulated` (serial drivers against the EPOS2/Arduino emulators on ptys).
+- lockstep --lockstep-runs times (default 2), --lockstep-duration s each (default 20): its
+  real-time factor, and whether the runs give bit-identical brake stamps;
+- realtime, `--hardware emulated` (serial drivers against the EPOS2/Arduino emulators on ptys),
+  --emulated-runs times, each after the paced link alone (its reference);
+- realtime with a CPU's descheduling injected (tests/steal_hog.py: a SCHED_FIFO hog on one CPU
+  for 20-80 ms at random times, --steal % of one CPU, the graph's threads on that CPU held
+  there), --steal-runs times of --steal-duration s: the issue-22 target (0 trips, impulse at
+  the lock within 3 %, RTF >= 0.97). Skipped with the reason without the right to SCHED_FIFO.
 
-Prints per run: CPU of every process (sampled from /proc over the middle third of the run) and
-their total in cores, the real-time factor, delivered/expected messages per stream (what each
-node logged it published and received), the trigger's overshoot (brake/events impulse read from
-the bag with rosbags, against the run's impulse limit), the sample -> servo command latency
-p50/p99 (the sim times each brake command against the feedback sample it answers), the
-watchdog / encoder-timeout trips and the recorder's losses. Asserts nothing.
+Prints per run: the host's steal during it (/proc/stat, the hypervisor's), CPU of every process
+(sampled from /proc over the middle third of the run) and their total in cores, the real-time
+factor, delivered/sent messages per stream (what each node reported on /diagnostics, the run
+summary's counters, never its logs), the trigger's overshoot (brake/events impulse read from
+the bag with rosbags, against the run's impulse limit), the impulse at the lock (sim truth,
+sim/state), the sample -> servo command latency p50/p99 (the sim times each brake command
+against the feedback sample it answers), the largest scheduling gap of each control-path
+process, the sim's slips, the watchdog / encoder-timeout trips and the recorder's losses; then
+a table of every run. Asserts nothing.
 
-    python bench/bench_graph.py [--duration 60] [--lockstep-duration 20] [--no-emulated]
-                                [--json FILE]
+    python bench/bench_graph.py [--duration 60] [--lockstep-duration 20] [--lockstep-runs 2]
+        [--emulated-runs 1] [--steal 10] [--steal-runs 1] [--steal-duration 30]
+        [--only realtime,lockstep,emulated,steal] [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import pathlib
 import re
@@ -29,7 +39,10 @@ import sys
 import tempfile
 import time
 
-from robbit_bringup.health import NodeHealth
+from robbit_bringup.health import cpu_times, steal_percent
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / 'tests'))
+import robbit_faults as faults  # the steal hog and the lock impulses (tests/)
 
 NS = '/robbit'
 # (stream, publishing node, [(receiving node, how it counts: 'received' or 'bag')])
@@ -43,8 +56,6 @@ STREAMS = (
     ('mocap/pose', 'mocap_node', ('gait_metrics', 'recorder')),
     ('/clock', 'sim_node', ('motor_driver', 'brake_trigger', 'recorder')),
 )
-_LATENCY = re.compile(r'servo command latency[^:]*: p50 ([\d.]+) ms, p99 ([\d.]+) ms')
-_WROTE = re.compile(r'wrote \d+ messages to \S+: (.*)$')
 
 
 def qualify(topic: str) -> str:
@@ -93,7 +104,9 @@ def cpu_ticks(pids) -> dict[str, int]:
     return ticks
 
 
-def run_stack(label: str, args: list[str], duration: float, workdir: pathlib.Path) -> dict:
+def run_stack(
+    label: str, args: list[str], duration: float, workdir: pathlib.Path, steal: float = 0.0
+) -> dict:
     name = label.replace(' ', '_')
     summary_path = workdir / f'{name}.json'
     cmd = [
@@ -110,8 +123,14 @@ def run_stack(label: str, args: list[str], duration: float, workdir: pathlib.Pat
     ]
     log_path = workdir / f'{name}.stack.log'
     start = time.monotonic()
+    before = cpu_times()
+    hog = None
     with open(log_path, 'w') as log:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        if steal:
+            while 'graph connected' not in log_path.read_text() and proc.poll() is None:
+                time.sleep(0.1)
+            hog = faults.steal_hog(steal, duration, proc.pid)
         # sample the middle third of the run (start-up takes a few seconds of wall time)
         time.sleep(5.0 + duration / 3.0)
         pids = [proc.pid, *descendants(proc.pid)]
@@ -123,51 +142,67 @@ def run_stack(label: str, args: list[str], duration: float, workdir: pathlib.Pat
     wall = time.monotonic() - start
     cpu = {k: (b[k] - a.get(k, 0)) / hz / (t1 - t0) for k in b}
     out = {'label': label, 'exit': proc.returncode, 'wall': wall, 'cpu': cpu}
+    out['host_steal'] = steal_percent(before, cpu_times())
     out['cpu_total'] = sum(cpu.values())
+    if hog is not None:
+        hog_out, _ = hog.communicate(timeout=duration + 30)
+        try:
+            out['hog'] = json.loads(hog_out.strip().splitlines()[-1])
+        except (ValueError, IndexError):
+            out['hog'] = {'error': hog_out.strip()[-300:]}
     try:
         out['summary'] = json.loads(summary_path.read_text())
     except (OSError, ValueError):
         out['summary'] = {}
-    logs = workdir / f'{name}.logs'
-    health = {}
-    latency = None
-    bag_counts: dict[str, int] = {}
-    for path in sorted(logs.glob('*.log')):
-        node = path.stem
-        h = NodeHealth()
-        for line in path.read_text(errors='replace').splitlines():
-            h.feed(line)
-            match = _LATENCY.search(line)
-            if match and node == 'sim_node':
-                latency = (float(match.group(1)), float(match.group(2)))
-            match = _WROTE.search(line)
-            if match and node == 'recorder':
-                for item in match.group(1).split(', '):
-                    topic, _, n = item.rpartition(' ')
-                    if n.isdigit():
-                        bag_counts[topic] = int(n)
-        health[node] = h
-    out['latency_ms'] = latency
+    summary = out['summary']
+    health = summary.get('health', {})
+    reports = summary.get('reports', {})
+    # every figure from the counters the nodes reported on /diagnostics (the summary's)
+    sim = reports.get('sim_node', {})
+    p50, p99 = sim.get('servo latency p50 [ms]'), sim.get('servo latency p99 [ms]')
+    out['latency_ms'] = (p50, p99) if p50 is not None else None
     out['trips'] = {
-        kind: sum(h.trips[kind] for h in health.values()) for kind in ('watchdog', 'stale_encoder')
+        'watchdog': health.get('watchdog_trips'),
+        'stale_encoder': health.get('stale_encoder_trips'),
+        'wall_watchdog': health.get('wall_watchdog_trips'),
     }
-    out['recorder_lost'] = health['recorder'].lost if 'recorder' in health else None
+    out['recorder_lost'] = health.get('recorder_lost')
+    out['gaps'] = health.get('sched_gap_max_ms') or {}
+    out['slips'] = (health.get('slips'), health.get('slipped_ms'))
+    published, received = summary.get('published', {}), summary.get('received', {})
+    wrote = {
+        key.split(' ', 1)[1]: n
+        for key, n in reports.get('recorder', {}).items()
+        if key.startswith('wrote ')
+    }
     streams = []
     for topic, publisher, receivers in STREAMS:
         full = qualify(topic)
-        sent = health.get(publisher, NodeHealth()).published.get(full)
+        sent = published.get(publisher, {}).get(full)
         row = {'topic': topic, 'sent': sent, 'received': {}}
         for node in receivers:
             if node == 'recorder':
-                row['received'][node] = bag_counts.get(full)
-            elif node in health:
-                row['received'][node] = health[node].received.get(full)
+                row['received'][node] = wrote.get(full)
+            elif node in received:
+                row['received'][node] = received[node].get(full)
         streams.append(row)
     out['streams'] = streams
-    bag = pathlib.Path(out['summary'].get('bag') or workdir / f'{name}.mcap')
+    bag = pathlib.Path(summary.get('bag') or workdir / f'{name}.mcap')
     out['overshoot'], out['brake_stamps'] = trigger_figures(bag)
+    out['lock'] = lock_figures(bag)
     out['cycle_rate'] = cycle_rate(bag) if bag.is_file() else None
     return out
+
+
+def lock_figures(bag: pathlib.Path):
+    """(min, max) of the impulse at the lock / the limit - 1 (sim truth, after two hops)."""
+    if not bag.is_file():
+        return None
+    limit = run_impulse_limit(bag)
+    locks = faults.lock_impulses(bag)[2:]
+    if not limit or not locks:
+        return None
+    return min(locks) / limit - 1.0, max(locks) / limit - 1.0
 
 
 def cycle_rate(bag: pathlib.Path) -> float | None:
@@ -220,12 +255,19 @@ def run_impulse_limit(bag: pathlib.Path) -> float | None:
     return None
 
 
+def _percent(value) -> str:
+    return '-' if value is None else f'{value:.1f} %'
+
+
 def print_run(r: dict) -> None:
     s = r['summary']
     print(
         f'\n=== {r["label"]}: exit {r["exit"]}, {s.get("sim_time", 0):.1f} s sim in '
-        f'{s.get("wall_time", 0):.1f} s, real-time factor {s.get("realtime_factor", 0):.3f}'
+        f'{s.get("wall_time", 0):.1f} s, real-time factor {s.get("realtime_factor", 0):.3f}, '
+        f'host steal {_percent(r.get("host_steal"))}'
     )
+    if r.get('hog'):
+        print(f'  injected: {r["hog"]}')
     print(
         '  CPU [cores]: '
         + ', '.join(f'{k} {v:.2f}' for k, v in sorted(r['cpu'].items(), key=lambda kv: -kv[1]))
@@ -246,14 +288,26 @@ def print_run(r: dict) -> None:
             f'  overshoot (estimate/limit - 1): median {100 * r["overshoot"][0]:+.2f} %,'
             f' max {100 * r["overshoot"][1]:+.2f} % over {len(r["brake_stamps"])} brakes'
         )
+    if r.get('lock'):
+        print(
+            f'  impulse at the lock (sim truth) / limit - 1: {100 * r["lock"][0]:+.2f} % .. '
+            f'{100 * r["lock"][1]:+.2f} %'
+        )
     if r['latency_ms']:
         print(
             f'  sample -> servo command latency: p50 {r["latency_ms"][0]:.2f} ms, '
             f'p99 {r["latency_ms"][1]:.2f} ms'
         )
+    if r['gaps']:
+        print(
+            '  largest scheduling gap: '
+            + ', '.join(f'{k} {v:.1f} ms' for k, v in sorted(r['gaps'].items()))
+            + f'; sim slips {r["slips"][0]} ({r["slips"][1] or 0:.0f} ms)'
+        )
     print(
         f'  trips: watchdog {r["trips"]["watchdog"]}, encoder timeout '
-        f'{r["trips"]["stale_encoder"]}; recorder lost {r["recorder_lost"]} messages'
+        f'{r["trips"]["stale_encoder"]}, wall-time {r["trips"]["wall_watchdog"]}; recorder lost '
+        f'{r["recorder_lost"]} messages'
     )
     if r['cycle_rate']:
         alone = r.get('link_alone')
@@ -276,42 +330,92 @@ def link_alone(seconds: float = 5.0) -> float:
     return run(seconds, 'rs232_v1', True, 0.0005)['cycles_per_s']
 
 
+RUN_KINDS = ('realtime', 'lockstep', 'emulated', 'steal')
+
+
+def table(results: list[dict]) -> str:
+    """One line per run: what a reader compares across runs and benches."""
+    head = f'{"run":24s} {"steal":>6s} {"RTF":>6s} {"trips":>5s} {"lock impulse":>16s}'
+    head += f' {"cycles/s":>9s}'
+    lines = [head, '-' * len(head)]
+    for r in results:
+        trips = sum(v or 0 for v in r['trips'].values())
+        lock = r.get('lock')
+        lock_text = f'{100 * lock[0]:+.1f}..{100 * lock[1]:+.1f} %' if lock else '-'
+        rate = r.get('cycle_rate')
+        rate_text = '-' if not rate or rate > 500 else f'{rate:.1f}'
+        steal = r.get('host_steal')
+        lines.append(
+            f'{r["label"]:24s} {_percent(steal):>6s} '
+            f'{r["summary"].get("realtime_factor", math.nan):6.3f} {trips:5d} {lock_text:>16s} '
+            f'{rate_text:>9s}'
+        )
+    return '\n'.join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--duration', type=float, default=60.0)
     parser.add_argument('--lockstep-duration', type=float, default=20.0)
+    parser.add_argument('--lockstep-runs', type=int, default=2)
+    parser.add_argument('--emulated-runs', type=int, default=1)
+    parser.add_argument('--steal', type=float, default=10.0, help='%% of one CPU (10)')
+    parser.add_argument('--steal-runs', type=int, default=1)
+    parser.add_argument('--steal-duration', type=float, default=30.0)
+    parser.add_argument('--only', default=','.join(RUN_KINDS), help='runs to do (all)')
     parser.add_argument('--no-emulated', action='store_true')
     parser.add_argument('--no-lockstep', action='store_true')
     parser.add_argument('--json', type=pathlib.Path)
     args = parser.parse_args(argv)
+    kinds = set(args.only.split(','))
+    if not kinds <= set(RUN_KINDS):
+        parser.error(f'--only: one or more of {",".join(RUN_KINDS)}')
+    kinds -= {'emulated'} if args.no_emulated else set()
+    kinds -= {'lockstep'} if args.no_lockstep else set()
     print(f'graph benchmark: demo config, load average before {os.getloadavg()[0]:.2f}')
     results = []
     with tempfile.TemporaryDirectory(prefix='robbit-bench-graph-') as tmp:
         work = pathlib.Path(tmp)
-        results.append(run_stack('realtime sim', [], args.duration, work))
-        print_run(results[-1])
-        if not args.no_lockstep:
-            a = run_stack('lockstep a', ['--pacing', 'lockstep'], args.lockstep_duration, work)
-            print_run(a)
-            b = run_stack('lockstep b', ['--pacing', 'lockstep'], args.lockstep_duration, work)
-            print_run(b)
+        if 'realtime' in kinds:
+            results.append(run_stack('realtime sim', [], args.duration, work))
+            print_run(results[-1])
+        if 'lockstep' in kinds:
+            runs = []
+            for index in range(args.lockstep_runs):
+                label = f'lockstep {chr(ord("a") + index) if index < 26 else index}'
+                runs.append(
+                    run_stack(label, ['--pacing', 'lockstep'], args.lockstep_duration, work)
+                )
+                print_run(runs[-1])
             # the runs stop a few periods apart: compare the brakes of the common duration
             end = args.lockstep_duration * 1e9 - 0.5e9
-            stamps_a = [t for t in a['brake_stamps'] if t < end]
-            stamps_b = [t for t in b['brake_stamps'] if t < end]
-            same = stamps_a == stamps_b and bool(stamps_a)
+            stamps = [[t for t in r['brake_stamps'] if t < end] for r in runs]
+            same = bool(stamps and stamps[0]) and all(s == stamps[0] for s in stamps)
+            factors = ', '.join(
+                f'{r["summary"].get("realtime_factor", math.nan):.2f}' for r in runs
+            )
             print(
-                f'\n  lockstep: {len(stamps_a)} and {len(stamps_b)} brakes before '
-                f'{end * 1e-9:g} s, stamps bit-identical: {same}'
+                f'\n  lockstep: {len(runs)} runs at {factors} x real time; '
+                f'{[len(s) for s in stamps]} brakes before {end * 1e-9:g} s, stamps '
+                f'bit-identical: {same}'
             )
-            results += [a, b]
-        if not args.no_emulated:
-            alone = link_alone()
-            results.append(
-                run_stack('realtime emulated', ['--hardware', 'emulated'], args.duration, work)
-            )
-            results[-1]['link_alone'] = alone
-            print_run(results[-1])
+            results += runs
+        if 'emulated' in kinds:
+            for index in range(args.emulated_runs):
+                alone = link_alone()
+                label = 'realtime emulated' + (f' {index + 1}' if args.emulated_runs > 1 else '')
+                results.append(run_stack(label, ['--hardware', 'emulated'], args.duration, work))
+                results[-1]['link_alone'] = alone
+                print_run(results[-1])
+        if 'steal' in kinds:
+            why = faults.can_steal()
+            if why:
+                print(f'\n=== steal runs skipped: {why}')
+            for index in range(args.steal_runs if not why else 0):
+                label = f'steal {args.steal:g} % {index + 1}'
+                results.append(run_stack(label, [], args.steal_duration, work, args.steal))
+                print_run(results[-1])
+    print('\n' + table(results))
     print(f'\nload average after {os.getloadavg()[0]:.2f}')
     if args.json:
         args.json.write_text(json.dumps(results, indent=2, default=str))

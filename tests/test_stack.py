@@ -127,3 +127,46 @@ def test_stack_rejects_bad_arguments_in_one_line(tmp_path):
     assert out.returncode == 2 and '--duration must be a positive' in out.stderr
     out, _, _ = run_stack(tmp_path, '--duration', '1', '--config', str(tmp_path / 'nope.yaml'))
     assert out.returncode == 1 and 'does not exist' in out.stderr
+
+
+def cpus_of(pid: int) -> set[int]:
+    """The CPUs every thread of ``pid`` may run on (their union; one set when they agree)."""
+    found = set()
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        found |= os.sched_getaffinity(int(tid))
+    return found
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason='one CPU: nothing to place')
+def test_the_control_path_shares_one_cpu_and_the_rest_the_others(tmp_path):
+    """Issue 22: a vCPU the hypervisor takes away freezes what runs on it. The 1 kHz chain
+    (sim_node, motor_driver, brake_trigger) on one CPU freezes together, sim time included;
+    spread over two, one link stopped while the others ran on and the watchdogs tripped."""
+    import time
+
+    out_path = tmp_path / 'stack.out'
+    cmd = [str(resolve_executable('robbit_bringup', 'stack')), '--duration', '30']
+    cmd += ['--runs-dir', str(tmp_path), '--name', 'placed']
+    with open(out_path, 'w') as out:
+        stack = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        end = time.monotonic() + 120
+        while not re.search(r'now at|normal priority', out_path.read_text()):
+            assert stack.poll() is None and time.monotonic() < end, out_path.read_text()
+            time.sleep(0.2)
+        text = out_path.read_text()
+        pids = {n: int(p) for n, p in re.findall(r'started (\w+) \(pid (\d+)', text)}
+        placed = {name: cpus_of(pid) for name, pid in pids.items()}
+    finally:
+        stack.terminate()
+        stack.wait(60)
+    if "already runs another stack's control path" in text:
+        pytest.skip('every CPU of this host carries the control path of another stack now')
+    control = {frozenset(placed[n]) for n in ('sim_node', 'motor_driver', 'brake_trigger')}
+    assert len(control) == 1, placed
+    (chain,) = control
+    assert len(chain) == 1, placed
+    for name in ('recorder', 'mocap_node', 'gait_metrics'):
+        assert placed[name] and not placed[name] & chain, placed
+    match = re.search(r'stack: the control path \(([\w, ]+)\) on CPU (\d+)', text)
+    assert match and int(match.group(2)) in chain, text[:2000]

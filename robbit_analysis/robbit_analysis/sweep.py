@@ -600,7 +600,47 @@ def build_parser():
     )
     parser.add_argument('--no-plot', action='store_true')
     parser.add_argument('--no-progress', action='store_true')
+    parser.add_argument(
+        '--yes',
+        action='store_true',
+        help=f'run a sweep estimated to take longer than {MAX_MINUTES:g} min without asking',
+    )
     return parser
+
+
+# Robot-steps per second of one worker, measured on the 2-core development host (docs/sim.md,
+# "Compiled physics": 28-29 M per thread compiled; the numpy batch path about 1/20 of it): for
+# the estimate a sweep prints before it starts.
+STEPS_PER_SECOND = {'numba': 25e6, 'numpy': 1.2e6}
+MAX_MINUTES = 15.0  # a longer estimate needs --yes
+
+
+def estimate(controls: int, duration: float, dt: float, backend: str, workers: int) -> tuple:
+    """(robot-steps, estimated wall seconds) of a sweep on this host."""
+    steps = controls * math.ceil(duration / dt)
+    return steps, steps / (STEPS_PER_SECOND[backend] * max(1, workers))
+
+
+def check_scheduler(address: str, timeout: float = 5.0) -> str:
+    """'' when something listens at a tcp:// Dask scheduler address, else why not (one line,
+    before the sweep starts: the client itself waits 30 s and ends in a traceback)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    if not address.startswith('tcp://'):
+        return ''  # tls / inproc: the client says it
+    where = urlsplit(address)
+    try:
+        host, port = where.hostname, where.port
+    except ValueError as error:
+        return f'{address}: {error}'
+    if not host or port is None:
+        return f'{address}: expected tcp://HOST:PORT'
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return ''
+    except OSError as error:
+        return f'no Dask scheduler at {address} ({error.strerror or error})'
 
 
 def main(argv=None):
@@ -642,9 +682,33 @@ def main(argv=None):
     robot = {'brake_model': args.brake_model, 'mass_model': args.mass_model}
     if args.shape != 'disc':
         robot['shape'] = args.shape  # (the disc's chunk keys stay as they were)
-    robot_or_error(parser, **robot)
+    params = robot_or_error(parser, **robot)
+    if args.scheduler:
+        problem = check_scheduler(args.scheduler)
+        if problem:
+            parser.exit(
+                1, f'sweep: error: {problem}: start it (dask scheduler) or drop --scheduler\n'
+            )
+    workers = args.workers or (1 if args.scheduler else os.cpu_count() or 1)
+    steps, seconds = estimate(torque.size, args.duration, params.dt, args.backend, workers)
+    print(
+        f'sweep: {torque.size} controls x {args.duration:g} s = {steps:.3g} robot-steps, '
+        f'estimated {_duration_text(seconds)} on {workers} worker(s)'
+        + (' (on the cluster: less)' if args.scheduler else ''),
+        flush=True,
+    )
+    if seconds > MAX_MINUTES * 60.0 and not args.yes:
+        parser.exit(
+            1,
+            f'sweep: error: refused: estimated {_duration_text(seconds)}, more than '
+            f'{MAX_MINUTES:g} min; a coarser grid (--torque A:B:N with a smaller N) or a shorter '
+            '--duration, or --yes to run it as it is\n',
+        )
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        parser.exit(1, f'sweep: error: --out {out}: {error.strerror or error}\n')
     prefetch = None if args.no_plot else prefetch_pyplot()
     start = time.perf_counter()
     rows, computed = run_sweep(
@@ -674,6 +738,16 @@ def main(argv=None):
         plot_sweep(rows, out / 'sweep.png', robot=robot, title=title)
         print(f'plot -> {out / "sweep.png"}')
     return 0
+
+
+def _duration_text(seconds: float) -> str:
+    if seconds < 1.0:
+        return 'under a second'
+    if seconds < 120.0:
+        return f'{seconds:.0f} s'
+    if seconds < 7200.0:
+        return f'{seconds / 60.0:.0f} min'
+    return f'{seconds / 3600.0:.1f} h'
 
 
 if __name__ == '__main__':

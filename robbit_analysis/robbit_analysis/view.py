@@ -708,10 +708,18 @@ class _Listener:
 
 
 def main(args=None) -> int:
+    import signal
+
     from rclpy.experimental import EventsExecutor
 
+    from robbit_common.params import answer_help
+    from robbit_common.supervision import watch_supervisor
+
+    answer_help('view', args)
+    watch_supervisor()  # started by the stack or ros2 launch: go when it goes
     context = rclpy.Context()
     rclpy.init(args=args, context=context)
+    signal.signal(signal.SIGHUP, signal.default_int_handler)  # a closed terminal: a clean stop
     view = None
     executor = None
     stop = threading.Event()

@@ -8,7 +8,9 @@ parameter file, the same namespace and use_sim_time. Arguments:
   view:=true|false (the live Foxglove view, docs/view.md)  view_port:=8765
 gait_metrics (online metrics on gait/metrics, recorded) always runs.
 Unlike `stack`, launch does not wait for the graph before the sim starts, nor stop after a
-duration: stop it with Ctrl-C.
+duration: stop it with Ctrl-C. Every node is tied to the launch process
+(robbit_common.supervision): if launch dies, however it dies, each node stops (zero current,
+brake released, the bag closed) instead of running on.
 """
 
 import os
@@ -20,6 +22,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from robbit_bringup import graph
+from robbit_common.supervision import supervised_env
 
 
 def _nodes(context):
@@ -49,6 +52,8 @@ def _nodes(context):
             ],
             output='screen',
             emulate_tty=True,
+            # this function runs in the launch process: its pid is the nodes' supervisor
+            additional_env=supervised_env(),
         )
         for spec in graph.sim_graph(
             record=record, hardware=hardware, ports=ports, view_port=view_port

@@ -35,9 +35,9 @@ CONTROL_NICE = -10  # the fallback without the right to SCHED_FIFO
 PRIORITY_AFTER = 1.0
 
 
-def cpu_placement(available=None) -> tuple[frozenset, frozenset] | None:
+def cpu_placement(available=None, taken=()) -> tuple[int, frozenset] | None:
     """(the control path's CPU, every other CPU) of the CPUs this process may use, or None on
-    a single CPU.
+    a single CPU or when every CPU already carries another stack's control path (``taken``).
 
     The 1 kHz chain (sim_node -> motor_driver -> brake_trigger and back) runs on one CPU, the
     rest of the graph (recorder, mocap, gait metrics, the view, the stack) on the others. A
@@ -45,14 +45,17 @@ def cpu_placement(available=None) -> tuple[frozenset, frozenset] | None:
     over two CPUs, the chain lost one link while the others ran on, the sim's samples went
     unanswered and the watchdogs tripped (63 trips at 10.7 % steal, issue 22); on one CPU
     a descheduling freezes the whole chain at once, sim time included, and nothing trips (the
-    sim catches the time up, robbit_sim.realtime). The last CPU: CPU 0 takes most device
-    interrupts. Measured in docs/design.md ("Changes").
+    sim catches the time up, robbit_sim.realtime). The highest free CPU (CPU 0 takes most
+    device interrupts); a second stack on the host takes the next one down (the stack claims
+    its CPU with a lock file), so two runs at SCHED_FIFO never share one CPU. Measured in
+    docs/design.md ("Changes").
     """
     cpus = frozenset(os.sched_getaffinity(0) if available is None else available)
-    if len(cpus) < 2:
+    free = sorted(cpus - set(taken))
+    if len(cpus) < 2 or not free:
         return None
-    control = max(cpus)
-    return frozenset((control,)), cpus - {control}
+    control = free[-1]
+    return control, cpus - {control}
 
 
 SERIAL_ENCODER_TIMEOUT = 0.1  # [s] brake_trigger encoder_timeout over the serial EPOS2 link
@@ -199,6 +202,16 @@ def sim_graph(
         )
     )
     return nodes
+
+
+def all_nodes() -> list[NodeSpec]:
+    """Every node the stack can start, in any configuration (--hardware sim or emulated,
+    --view): what a parameter file may hold sections for."""
+    nodes = {}
+    for hardware, ports in (('sim', None), ('emulated', {'epos2': '', 'servo': ''})):
+        for node in sim_graph(record=True, hardware=hardware, ports=ports, view_port=0):
+            nodes.setdefault(node.name, node)
+    return list(nodes.values())
 
 
 def pacing_parameters(pacing: str, realtime_factor: float = 1.0) -> dict[str, dict]:

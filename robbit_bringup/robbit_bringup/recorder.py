@@ -53,6 +53,7 @@ import os
 import pathlib
 import subprocess
 import sys
+import time
 
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
@@ -230,7 +231,21 @@ RECORDER_PARAMETERS = (
         True,
     ),
     ParamSpec('fsync', False, '', 'fsync on every flush (power-loss safety)', read_only=True),
+    ParamSpec(
+        'stop_grace',
+        1.0,
+        '',
+        'on a stop, keep recording while the command topics still have publishers (the '
+        "drivers' last zero current and brake release), at most this long [s, wall]; the "
+        'stack stops the recorder last, so this only waits when the graph stops all at once '
+        '(a supervisor gone, ros2 launch Ctrl-C)',
+        0.0,
+        10.0,
+        True,
+    ),
 )
+# The last words of the drivers as they stop (zero current, brake released): on these topics.
+LAST_WORDS = ('motor/torque_setpoint', 'hw/motor/command', 'brake/command', 'hw/servo/command')
 
 
 class Recorder(RobbitNode):
@@ -245,6 +260,7 @@ class Recorder(RobbitNode):
         self.discovery_period = values['discovery_period']
         self.queue_depth = values['queue_depth']
         self.poll_period = values['poll_period']
+        self.stop_grace = values['stop_grace']
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
         self.check_overrides()  # before the file exists: a failed start leaves no bag
         self.bag = self._open_bag(values)
@@ -602,6 +618,24 @@ class Recorder(RobbitNode):
                 total += 1
         return total
 
+    def linger(self, executor) -> None:
+        """After a stop request: record on while the drivers still publish on the command
+        topics (they are stopping too and send their zero current and brake release), at most
+        ``stop_grace`` s; a graph stopped all at once then ends its bag with those commands."""
+        end = time.monotonic() + self.stop_grace
+        topics = [self.resolve_topic_name(t) for t in LAST_WORDS]
+        waited = False
+        while time.monotonic() < end and any(self.count_publishers(t) for t in topics):
+            waited = True
+            executor.spin_once(timeout_sec=self.poll_period)
+            self.take_all()
+        if waited:
+            still = [t for t in topics if self.count_publishers(t)]
+            late = f' (after {self.stop_grace:g} s still: {", ".join(still)})' if still else ''
+            self.get_logger().info(
+                'stopping: recorded the command topics until their publishers went' + late
+            )
+
     def drain(self) -> int:
         """Take everything still queued in the subscriptions (after the spin loop ended)."""
         total = 0
@@ -655,6 +689,7 @@ def main(args=None) -> int:
             # timers (discovery, flush) and services; the messages are taken in batches
             executor.spin_once(timeout_sec=node.poll_period)
             node.take_all()
+        node.linger(executor)  # the drivers' last commands, when they stop with us
         # Drain: what DDS already holds (every sample the publishers saw acknowledged), then
         # once more after a moment for samples still in flight.
         node.drain()
@@ -682,7 +717,10 @@ def main(args=None) -> int:
                 node.get_logger().info('lost 0 messages (publisher sequence numbers complete)')
             report = getattr(node, 'diagnostics', None)
             if report is not None:
-                report.publish(wait=0.5, final=True)  # the final counts, for the stack
+                from robbit_common.supervision import supervisor_gone
+
+                # the final counts, for the stack (nobody to wait for if it died)
+                report.publish(wait=0.0 if supervisor_gone() else 0.3, final=True)
             node.destroy_node()
         rclpy.try_shutdown()
     return status

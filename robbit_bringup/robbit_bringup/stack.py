@@ -22,6 +22,7 @@ import math
 import os
 import pathlib
 import signal
+import subprocess
 import sys
 import time
 
@@ -75,6 +76,11 @@ def parse_args(argv):
     parser.add_argument('--summary-json', type=pathlib.Path, help='also write the summary here')
     parser.add_argument('--verbose', action='store_true', help="echo every node's output")
     parser.add_argument(
+        '--no-keep-awake',
+        action='store_true',
+        help="lockstep: let the control path's CPU idle between hand-offs (slower on a VM)",
+    )
+    parser.add_argument(
         '--view',
         action='store_true',
         help='serve the live Foxglove view on ws://127.0.0.1:PORT (docs/view.md)',
@@ -121,22 +127,154 @@ def parse_overrides(items) -> dict[str, list[tuple[str, str]]]:
     return overrides
 
 
+MAX_DOMAIN_ID = 232  # Fast DDS's default port mapping holds domains 0..232
+
+
+def check_domain_id(environ=None) -> int:
+    """The ROS domain of this run (ROS_DOMAIN_ID, 0 when unset or empty); StackError naming
+    the variable when it is not a domain id (rcl took -1 as domain 0, past the one graph per
+    domain lock; 'abc' ended in a traceback)."""
+    text = (os.environ if environ is None else environ).get('ROS_DOMAIN_ID', '').strip()
+    if not text:
+        return 0
+    if not text.isdigit() or int(text) > MAX_DOMAIN_ID:
+        raise StackError(
+            f'ROS_DOMAIN_ID={text!r} is not a ROS domain id: set a whole number 0..'
+            f'{MAX_DOMAIN_ID} (e.g. ROS_DOMAIN_ID=7 robbit-stack ...), or unset it for domain 0'
+        )
+    return int(text)
+
+
+def check_run_name(name: str) -> str:
+    """A run name is a plain file name: the run's files stay inside --runs-dir."""
+    if (
+        not name
+        or name in ('.', '..')
+        or pathlib.PurePath(name).name != name
+        or '/' in name
+        or '\0' in name
+        or name.startswith('-')
+    ):
+        raise StackError(
+            f"--name {name!r} is not a plain run name: it names the run's files inside "
+            '--runs-dir (letters, digits, "-", "_", "."; no "/" or "..")'
+        )
+    return name
+
+
+def writable_dir(path: pathlib.Path, what: str) -> pathlib.Path:
+    """``path`` made if needed and proved writable (a file created and removed in it);
+    StackError with the reason in one line (a file, /proc, a read-only file system, ...)."""
+    import tempfile
+
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix='.robbit-probe-'):
+            pass
+    except FileExistsError:
+        raise StackError(f'{what} {path}: not a directory') from None
+    except OSError as error:
+        raise StackError(
+            f'{what} {path}: cannot write there ({error.strerror or error})'
+        ) from None
+    return path
+
+
+def check_config_sections(config, nodes) -> None:
+    """Every node section of the parameter file applies to a node the stack can start (any
+    --hardware, --view): a misspelt section would leave its node on defaults, silently
+    (rcl ignores a section that matches no node). The same rule as -p's node names."""
+    import difflib
+
+    from robbit_common.params import params_file_sections, section_matches
+
+    names = sorted(graph.qualify(n.name) for n in nodes)
+    for section in params_file_sections(config):
+        if any(section_matches(section, name) for name in names):
+            continue
+        close = difflib.get_close_matches(section, names, n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ''
+        raise StackError(
+            f"parameter file {config}: section '{section}' matches no node of the graph{hint}; "
+            f'the nodes are {", ".join(names)}'
+        )
+
+
+def check_watchdog_feed(config, overrides, pacing: str) -> None:
+    """brake_trigger's setpoint heartbeat must stay below motor_driver's watchdog timeout
+    (docs/control.md): each node holds its own rule at run time, this one spans two nodes,
+    so the stack checks it before they start (YAML, then -p, then the pacing's values)."""
+    from robbit_common.params import params_file_values
+    from robbit_common.ros_args import parse_parameter_value
+    from robbit_control.brake_trigger import SETPOINT_HEARTBEAT
+    from robbit_control.motor_driver import WATCHDOG_TIMEOUT
+
+    def value(node: str, name: str, default: float) -> float:
+        found = params_file_values(config, graph.qualify(node)).get(name, default)
+        for key, text in overrides.get(node, ()):
+            if key == name:
+                found = parse_parameter_value(text)
+        for key, given in graph.pacing_parameters(pacing).get(node, {}).items():
+            if key == name:
+                found = given
+        try:
+            return float(found)
+        except (TypeError, ValueError):
+            return default  # the node itself refuses a value that is not a number
+
+    heartbeat = value('brake_trigger', 'setpoint_heartbeat', SETPOINT_HEARTBEAT)
+    timeout = value('motor_driver', 'watchdog_timeout', WATCHDOG_TIMEOUT)
+    if heartbeat > 0.0 and heartbeat >= timeout:
+        raise StackError(
+            f'brake_trigger setpoint_heartbeat {heartbeat:g} s must stay below motor_driver '
+            f'watchdog_timeout {timeout:g} s: the watchdog would trip between two heartbeats'
+        )
+
+
+def _check_taken(name: str, runs_dir: pathlib.Path, bag) -> None:
+    """A run name already used in --runs-dir (or a --record bag that exists) is refused
+    before anything starts: the earlier run's bag and logs stay as they are."""
+    logs = runs_dir / f'{name}.logs'
+    found = [str(p) for p in (bag, runs_dir / f'{name}.mcap') if p is not None and p.exists()]
+    if logs.is_dir() and any(logs.iterdir()):
+        found.append(str(logs))
+    if found:
+        raise StackError(
+            f'run name {name!r} is taken: {", ".join(dict.fromkeys(found))} exist(s); choose '
+            'another --name (or --record BAG), or remove the earlier run'
+        )
+
+
 def _plan(args):
-    """Everything decided before a process starts: config, names, bag, per-node commands."""
-    config = args.config or default_config()
-    if not pathlib.Path(config).is_file():
+    """Everything decided before a process starts: config, names, bag, per-node commands; each
+    problem one line, before anything is made."""
+    check_domain_id()
+    config = pathlib.Path(args.config or default_config())
+    if not config.exists():
         raise StackError(f'parameter file {config} does not exist')
+    if not config.is_file():
+        raise StackError(f'parameter file {config} is not a file')
     from robbit_common.params import StartupError, check_params_file
 
     try:
         check_params_file(config)  # before any node starts: one line instead of one per node
+        check_config_sections(config, graph.all_nodes())
     except StartupError as error:
         raise StackError(str(error)) from None
-    name = args.name or time.strftime('%Y%m%d-%H%M%S')
-    args.runs_dir.mkdir(parents=True, exist_ok=True)
+    name = check_run_name(args.name or time.strftime('%Y%m%d-%H%M%S'))
+    bag = None if args.no_record else (args.record or args.runs_dir / f'{name}.mcap')
+    if bag is not None:
+        bag = pathlib.Path(bag)
+        if bag.is_dir():
+            raise StackError(f'--record {bag}: a directory, not a bag file')
+    _check_taken(name, args.runs_dir, bag)
+    writable_dir(args.runs_dir, '--runs-dir')
+    if bag is not None:
+        writable_dir(bag.parent, "--record: the bag's directory")
+    if args.summary_json is not None:
+        writable_dir(args.summary_json.parent, '--summary-json: its directory')
     log_dir = args.runs_dir / f'{name}.logs'
     log_dir.mkdir(parents=True, exist_ok=True)
-    bag = None if args.no_record else (args.record or args.runs_dir / f'{name}.mcap')
     ports = {}
     if args.hardware == 'emulated':
         ports = {'epos2': str(log_dir / 'epos2.pty'), 'servo': str(log_dir / 'servo.pty')}
@@ -154,11 +292,17 @@ def _plan(args):
     unknown = set(overrides) - {n.name for n in nodes}
     if unknown:
         raise StackError(f'-p names unknown node(s): {", ".join(sorted(unknown))}')
+    check_watchdog_feed(config, overrides, args.pacing)
     for node_name, values in graph.pacing_parameters(args.pacing, args.realtime_factor).items():
+        for key, _value in values.items():
+            if key in {k for k, _ in overrides.get(node_name, ())}:
+                flag = '--pacing' if key == 'pacing' else '--pacing/--realtime-factor'
+                raise StackError(
+                    f'-p {node_name}:{key} is set by the stack for --pacing {args.pacing}: use '
+                    f'{flag} instead'
+                )
         overrides.setdefault(node_name, [])[:0] = list(values.items())
     if bag is not None:
-        bag = pathlib.Path(bag)
-        bag.parent.mkdir(parents=True, exist_ok=True)
         overrides.setdefault('recorder', [])[:0] = [
             ('output', str(bag)),
             ('run_parameters', str(pathlib.Path(config).resolve())),
@@ -184,21 +328,61 @@ def _stop_on_signals() -> StopFlag:
         if first:
             print(f'stack: {signal.Signals(signum).name} received, stopping the graph')
 
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    # SIGHUP too: a closed terminal stops the run like Ctrl-C (before, the stack died with 129
+    # and left its nodes running)
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, on_signal)
     return stop_requested
 
 
-def _start_graph(args, nodes, commands, log_dir, monitor, children, stop_requested) -> None:
-    """Everything but the sim, then the sim once they are matched; returns with the clock up."""
+class _SafeStream:
+    """stdout/stderr that outlive their terminal: after a hang-up (SIGHUP) or a closed pipe a
+    write fails with EIO/EPIPE; the stack must still stop its graph in order, so the text is
+    dropped instead of a traceback in the middle of the stop."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+        self.broken = False
+
+    def write(self, text: str) -> int:
+        if not self.broken:
+            try:
+                return self._stream.write(text)
+            except (OSError, ValueError):
+                self.broken = True
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.broken:
+            try:
+                self._stream.flush()
+            except (OSError, ValueError):
+                self.broken = True
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _start_graph(
+    args, nodes, commands, log_dir, monitor, children, stop_requested, placement
+) -> None:
+    """Everything but the sim, then the sim once they are matched; returns with the clock up.
+    Each child starts on its CPUs (``placement``, from _claim_placement)."""
     # realtime: the sample -> brake path first when the host is busy. Not in lockstep: there
     # the graph runs flat out and a recorder of lower priority would fall behind.
     priority = args.pacing == 'realtime'
     sim = nodes[-1]
+
     # Everything but the sim first: when the clock starts, every subscriber is matched.
+    def cpus(spec):
+        if placement is None:
+            return None
+        return placement[0] if spec.name in graph.CONTROL_PATH else placement[1]
+
     for spec in nodes[:-1]:
+        log = log_dir / f'{spec.name}.log'
         children.append(
-            Child(spec, commands[spec.name], log_dir / f'{spec.name}.log', args.verbose, priority)
+            Child(spec, commands[spec.name], log, args.verbose, priority, cpus=cpus(spec))
         )
     wait_for_graph(monitor, nodes[:-1], children, stop_requested)
     if args.hardware == 'emulated':
@@ -212,7 +396,8 @@ def _start_graph(args, nodes, commands, log_dir, monitor, children, stop_request
         '-p',
         f'wait_for_clock_subscribers:={clock_subscribers}',
     ]
-    children.append(Child(sim, sim_command, log_dir / f'{sim.name}.log', args.verbose, priority))
+    log = log_dir / f'{sim.name}.log'
+    children.append(Child(sim, sim_command, log, args.verbose, priority, cpus=cpus(sim)))
     wait_for_graph(monitor, nodes, children, stop_requested)
     start_sim(monitor, children, stop_requested)
 
@@ -230,30 +415,116 @@ def _raise_control_path(children, elapsed: float) -> None:
         print(f'stack: {names} now at {scheduling} (t = {elapsed:.1f} s)', flush=True)
 
 
-def _place_graph(children) -> None:
-    """The control path on one CPU, the rest of the graph (and the stack) on the others
-    (graph.cpu_placement: a vCPU's descheduling then stops the whole chain at once)."""
-    placement = graph.cpu_placement()
+def _claim_placement(nodes):
+    """(the control path's CPU, the other CPUs) for this run, or None: the highest CPU no
+    other stack on the host has claimed (graph.cpu_placement; a lock file per CPU, held for
+    the life of the stack), said in one line. A vCPU's descheduling then stops the whole
+    chain at once."""
+    cpus = os.sched_getaffinity(0)
+    taken = []
+    while True:
+        placement = graph.cpu_placement(cpus, taken)
+        if placement is None:
+            if len(cpus) > 1:
+                print(
+                    f"stack: every CPU ({_cpus(cpus)}) already runs another stack's control "
+                    'path: this graph keeps every CPU',
+                    flush=True,
+                )
+            return None
+        control, rest = placement
+        claim = _claim_cpu(control)
+        if claim is not None:
+            CPU_CLAIM.append(claim)
+            break
+        taken.append(control)
+    place(os.getpid(), rest)  # the stack itself (its monitor, the log pumps) with the rest
+    path = [n.name for n in nodes if n.name in graph.CONTROL_PATH]
+    print(
+        f'stack: the control path ({", ".join(path)}) on CPU {control}, the rest of the graph '
+        f'and the stack on CPU {_cpus(rest)}',
+        flush=True,
+    )
+    return {control}, rest
+
+
+def _place_graph(children, placement) -> None:
+    """Every thread of every child onto its CPUs again, now that all of them exist (each was
+    placed as it started: the threads it made since inherited that)."""
     if placement is None:
         return
     control, rest = placement
-    on_path = [c.name for c in children if c.name in graph.CONTROL_PATH and c.place(control)]
-    others = [c.name for c in children if c.name not in graph.CONTROL_PATH and c.place(rest)]
-    placed_self = place(os.getpid(), rest)
-    if on_path:
-        print(
-            f'stack: {", ".join(on_path)} on CPU {_cpus(control)}; '
-            + ', '.join(others + (['the stack'] if placed_self else []))
-            + f' on CPU {_cpus(rest)}',
-            flush=True,
-        )
+    for child in children:
+        child.place(control if child.name in graph.CONTROL_PATH else rest)
+
+
+CPU_CLAIM: list = []  # the lock file of the CPU this stack's control path runs on
+
+# A busy loop below every other task (SCHED_IDLE: it runs only when nothing else wants the
+# CPU), tied to the stack like the nodes.
+_KEEP_AWAKE = (
+    'import os\n'
+    'from robbit_common.supervision import watch_supervisor\n'
+    'watch_supervisor()\n'
+    'os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))\n'
+    'while True:\n'
+    '    pass\n'
+)
+
+
+def _keep_awake(args, placement):
+    """Lockstep: keep the control path's CPU from idling (None: not needed, or not wanted).
+
+    Each period of the lockstep handshake is a few hand-offs between the sim and the drivers,
+    each a thread woken on the control path's CPU. On this VM an idle vCPU halts (no guest
+    halt polling), and waking it is a trip through the hypervisor: the same runs went at
+    1.04-1.34 x real time on a quiet host and at 1.55-1.75 x beside two busy processes, which
+    keep the CPUs from halting. A SCHED_IDLE busy loop on that CPU does the same and takes no
+    time the graph wants: 1.68-1.98 x (docs/design.md, "Changes"). It costs the host that
+    CPU's idle time for the run; --no-keep-awake lets it idle."""
+    if args.pacing != 'lockstep' or args.no_keep_awake or placement is None:
+        return None
+    from robbit_common.supervision import supervised_env
+
+    proc = subprocess.Popen(
+        [sys.executable, '-c', _KEEP_AWAKE],
+        env={**os.environ, **supervised_env()},
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    place(proc.pid, placement[0])
+    print(
+        f'stack: lockstep: CPU {_cpus(placement[0])} kept awake for the handshake (a '
+        'SCHED_IDLE busy loop; --no-keep-awake to let it idle)',
+        flush=True,
+    )
+    return proc
+
+
+def _claim_cpu(cpu: int):
+    """An exclusive lock on ``cpu`` for this stack's control path (None: another stack has
+    it; the kernel drops the lock when we die)."""
+    import fcntl
+
+    path = pathlib.Path(tempfile_dir(), f'robbit-control-cpu-{cpu}.lock')
+    try:
+        handle = open(path, 'a+')  # noqa: SIM115 - held for the life of the process
+    except OSError:
+        return None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        return None
+    return handle
 
 
 def _cpus(cpus) -> str:
     return ','.join(str(c) for c in sorted(cpus))
 
 
-def _run_for(duration, monitor, children, stop_requested, died):
+def _run_for(duration, monitor, children, stop_requested, died, placement=None):
     """Spin until `duration` s of sim time, a stop or a dead child; the summary (None if the
     clock never moved) and the sim time the run started at. The summary's ``host_steal`` is the
     hypervisor's steal over the run (/proc/stat), beside every realtime figure."""
@@ -287,7 +558,7 @@ def _run_for(duration, monitor, children, stop_requested, died):
             cpu_start = cpu_times()
         elapsed = monitor.sim_time - sim_start
         if not raised and elapsed >= graph.PRIORITY_AFTER:
-            _place_graph(children)
+            _place_graph(children, placement)
             _raise_control_path(children, elapsed)
             raised = True
         if elapsed >= next_report:
@@ -353,21 +624,31 @@ def run(args) -> int:
     children: list[Child] = []
     died: list[tuple[str, int]] = []
     summary = sim_start = None
+    awake = None
     bag_existed = bag is not None and bag.exists()
     try:
-        _start_graph(args, nodes, commands, log_dir, monitor, children, stop_requested)
+        placement = _claim_placement(nodes)
+        awake = _keep_awake(args, placement)
+        _start_graph(args, nodes, commands, log_dir, monitor, children, stop_requested, placement)
         print(
             f'stack: graph connected ({len(children)} nodes); running {args.duration:g} s of '
             f'sim time, pacing {args.pacing}' + (f', recording {bag}' if bag else '')
         )
-        summary, sim_start = _run_for(args.duration, monitor, children, stop_requested, died)
+        summary, sim_start = _run_for(
+            args.duration, monitor, children, stop_requested, died, placement
+        )
     finally:
+        if awake is not None:
+            awake.kill()
+            awake.wait()
         codes = stop_in_order(children, died)
         if summary is not None:
             _collect_health(summary, children, monitor)
         monitor.close()
         if domain_lock is not None:
             domain_lock.close()
+        while CPU_CLAIM:
+            CPU_CLAIM.pop().close()
         if bag is not None and sim_start is None and not bag_existed:
             _discard_unstarted_bag(bag)
     failed = report_exits(children, died, codes, log_dir)
@@ -459,6 +740,8 @@ def _discard_unstarted_bag(bag: pathlib.Path) -> None:
 
 
 def main(argv=None):
+    if not isinstance(sys.stdout, _SafeStream):
+        sys.stdout, sys.stderr = _SafeStream(sys.stdout), _SafeStream(sys.stderr)
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
         return run(args)

@@ -15,6 +15,7 @@ import time
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
 from robbit_bringup import graph
+from robbit_common.supervision import supervised_env
 
 STOP_TIMEOUT = 10.0  # s of wall time a child gets to exit after SIGINT before SIGKILL
 ECHO_PROBLEMS = 5  # warning/error lines of a child echoed to our stdout (all are in its log)
@@ -114,6 +115,7 @@ class Child:
         log_path: pathlib.Path,
         echo: bool,
         priority: bool = False,
+        cpus=None,
     ):
         self.spec = spec
         self.log_path = log_path
@@ -122,9 +124,13 @@ class Child:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
-            env={**os.environ, 'PYTHONUNBUFFERED': '1'},
+            # tied to us: SIGTERM from the kernel when the stack dies, however it dies
+            # (robbit_common.supervision; SIGKILL leaves no chance to stop it in order)
+            env={**os.environ, 'PYTHONUNBUFFERED': '1', **supervised_env()},
             start_new_session=True,  # our signals reach it only when we forward them
         )
+        if cpus is not None:  # its threads, made from now on, inherit the main thread's CPUs
+            place(self.proc.pid, cpus)
         # raised later, once the run is going (raise_priority; graph.PRIORITY_AFTER)
         self.priority_wanted = priority and spec.name in graph.CONTROL_PATH
         self.scheduling = ''

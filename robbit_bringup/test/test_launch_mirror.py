@@ -84,6 +84,19 @@ def test_launch_file_starts_the_stack_graph(monkeypatch):
     assert sim == {'pacing': 'realtime', 'realtime_factor': 1.0}
 
 
+def test_every_launched_node_is_tied_to_the_launch_process(monkeypatch):
+    """If launch dies, however it dies, its nodes stop (robbit_common.supervision; the nodes'
+    side is tests/test_supervision.py): each gets the launch process's pid to watch."""
+    import os
+
+    from robbit_common.supervision import ENV
+
+    _, nodes = _launched_nodes(monkeypatch)
+    assert nodes
+    for node in nodes:
+        assert node['additional_env'] == {ENV: str(os.getpid())}, node['name']
+
+
 def test_launch_file_without_recording_and_with_lockstep(monkeypatch):
     _, nodes = _launched_nodes(monkeypatch, record='false', pacing='lockstep')
     assert 'recorder' not in [n['name'] for n in nodes]

@@ -21,6 +21,7 @@ Start-up (every Robbit node, robbit_sim/analysis/bringup included):
 from __future__ import annotations
 
 import difflib
+import pathlib
 import re
 import sys
 
@@ -133,6 +134,70 @@ def check_params_file(path) -> int:
     return found
 
 
+def params_file_sections(path) -> list[str]:
+    """The node sections of a parameter file (checked first, check_params_file) as rcl reads
+    them: nested namespaces joined, a leading '/' added (``/robbit/sim_node``, ``/**``)."""
+    import yaml
+
+    check_params_file(path)
+    with open(path, encoding='utf-8') as stream:
+        data = yaml.safe_load(stream)
+    sections = []
+
+    def walk(section: dict, where: str) -> None:
+        for key, value in section.items():
+            if key == 'ros__parameters':
+                sections.append(where or '/')
+            elif isinstance(value, dict):
+                walk(value, f'{where}/{str(key).strip("/")}')
+
+    walk(data, '')
+    return sections
+
+
+def params_file_values(path, node: str) -> dict:
+    """The values a parameter file gives the fully qualified ``node`` ({dotted name: value}),
+    every matching section in file order (a later one overrides)."""
+    import yaml
+
+    with open(path, encoding='utf-8') as stream:
+        data = yaml.safe_load(stream)
+    values: dict = {}
+
+    def flatten(mapping: dict, prefix: str = '') -> None:
+        for key, value in mapping.items():
+            if isinstance(value, dict):
+                flatten(value, f'{prefix}{key}.')
+            else:
+                values[f'{prefix}{key}'] = value
+
+    def walk(section: dict, where: str) -> None:
+        for key, value in section.items():
+            if key == 'ros__parameters':
+                if section_matches(where or '/', node):
+                    flatten(value)
+            elif isinstance(value, dict):
+                walk(value, f'{where}/{str(key).strip("/")}')
+
+    walk(data, '')
+    return values
+
+
+def section_matches(section: str, node: str) -> bool:
+    """Whether a parameter-file section (``/robbit/sim_node``, ``/**/sim_node``, ``/*/x``)
+    applies to the fully qualified node name ``node``, with rcl's wildcards: ``*`` one name
+    token, ``**`` any number of them."""
+    pattern = ''
+    for token in section.strip('/').split('/'):
+        if token == '**':
+            pattern += '(/[^/]+)*'
+        elif token == '*':
+            pattern += '/[^/]+'
+        else:
+            pattern += '/' + re.escape(token).replace(r'\*', '[^/]*')
+    return re.fullmatch(pattern or '/', node) is not None
+
+
 def _count_leaves(mapping: dict) -> int:
     return sum(_count_leaves(v) if isinstance(v, dict) else 1 for v in mapping.values())
 
@@ -156,11 +221,55 @@ def _short(value, limit: int = 40) -> str:
     return text if len(text) <= limit else text[: limit - 3] + '...'
 
 
+HELP_FLAGS = ('-h', '--help')
+
+
+def answer_help(node_name: str, args=None) -> None:
+    """A node given -h/--help (before any --ros-args) prints how to run it and exits 0, before
+    anything starts (robbit-recorder --help wrote runs/run.mcap)."""
+    argv = list(sys.argv if args is None else args)
+    own = argv[1 : argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    if not any(flag in own for flag in HELP_FLAGS):
+        return
+    script = pathlib.Path(argv[0]).resolve() if argv else pathlib.Path(node_name)
+    executable, package = script.name, script.parent.name  # <prefix>/lib/<package>/<exe>
+    summary = _entry_doc(executable)
+    print(
+        f'usage: ros2 run {package or "<package>"} {executable} [--ros-args '
+        f'[-r __ns:=/robbit] [--params-file FILE] [-p NAME:=VALUE ...]]\n'
+        f'       (robbit-{executable.replace("_", "-")} takes the same arguments)\n\n'
+        + (f'{summary}\n\n' if summary else '')
+        + f'Parameters: each with its unit, range and default in `ros2 param describe '
+        f'/robbit/{node_name} NAME` while it runs, and in the docs (docs/design.md lists where '
+        'each node is documented); unknown names are refused at start.'
+    )
+    raise SystemExit(0)
+
+
+def _entry_doc(executable: str) -> str:
+    """The first paragraph of the docstring of the module behind a console script."""
+    import importlib
+    import importlib.metadata
+
+    try:
+        points = importlib.metadata.entry_points(group='console_scripts')
+        module = next(p.module for p in points if p.name == executable)
+        doc = importlib.import_module(module).__doc__ or ''
+    except (StopIteration, ImportError, ValueError):
+        return ''
+    return doc.strip().split('\n\n')[0]
+
+
 def init(node_name: str, args=None, **init_kwargs) -> None:
     """``rclpy.init`` after checking each ``--params-file``; StartupError (one line) instead
-    of rcl's "Failed to parse global arguments" traceback."""
+    of rcl's "Failed to parse global arguments" traceback. -h/--help: how to run the node,
+    nothing started (:func:`answer_help`)."""
+    answer_help(node_name, args)
     for path in params_files(args):
         check_params_file(path)
+    from robbit_common.supervision import watch_supervisor
+
+    watch_supervisor()  # started by the stack or ros2 launch: go when it goes
     try:
         rclpy.init(args=args, **init_kwargs)
     except Exception as error:  # RCLError / RuntimeError from rcl argument parsing
@@ -181,6 +290,7 @@ class RobbitNode(Node):
         self._unused_parameters: set[str] = set()
         super().__init__(node_name, **kwargs)
         self.add_pre_set_parameters_callback(self._integers_for_doubles)
+        self.add_on_set_parameters_callback(_fixed_at_start)
 
     def declare_parameters(self, namespace, parameters, ignore_override: bool = False):
         """Node.declare_parameters; an integer override of a double is converted first."""
@@ -249,6 +359,23 @@ class RobbitNode(Node):
             f'{self.get_name()}: unknown parameter{plural} {", ".join(parts)}: {node} '
             'declares no such parameter'
         )
+
+
+# Parameters rclpy declares writable that a running node cannot take: its clock would switch
+# under its watchdogs and stamps (issue 22: use_sim_time:=False was accepted on brake_trigger).
+FIXED_AT_START = {
+    'use_sim_time': 'the node clock (sim or wall time) is fixed at start: its watchdogs and '
+    'stamps run on it; restart the node with -p use_sim_time:=...',
+}
+
+
+def _fixed_at_start(params) -> SetParametersResult:
+    """On-set callback: refuse, with the reason, a change of a FIXED_AT_START parameter."""
+    for param in params:
+        reason = FIXED_AT_START.get(param.name)
+        if reason is not None:
+            return SetParametersResult(successful=False, reason=f'{param.name}: {reason}')
+    return SetParametersResult(successful=True)
 
 
 def _declared_type(default, descriptor) -> int:
@@ -423,6 +550,11 @@ def run_node(
         startup_failed(name, error, code)
     if own_signals:
         stop_on_signals(stop)
+    else:
+        import signal
+
+        # rclpy takes SIGINT and SIGTERM; a closed terminal (SIGHUP) stops the node the same way
+        signal.signal(signal.SIGHUP, signal.default_int_handler)
     node = None
     try:
         try:

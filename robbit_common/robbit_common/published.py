@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-FINAL_REPORT_WAIT = 0.5  # [s, wall] the most a node waits for its last report to be acknowledged
+FINAL_REPORT_WAIT = 0.3  # [s, wall] the most a node waits for its last report to be acknowledged
 
 
 class CountedPublishers:
@@ -85,8 +85,12 @@ class CountedPublishers:
     def destroy_node(self):
         diagnostics = getattr(self, 'diagnostics', None)
         if diagnostics is not None:
-            # the last counters, acknowledged by the readers (the stack's monitor) before we go
-            diagnostics.publish(wait=FINAL_REPORT_WAIT, final=True)
+            from robbit_common.supervision import supervisor_gone
+
+            # the last counters, acknowledged by the readers (the stack's monitor) before we
+            # go; with the stack dead there is nobody to wait for
+            wait = 0.0 if supervisor_gone() else FINAL_REPORT_WAIT
+            diagnostics.publish(wait=wait, final=True)
         self.get_logger().info(self.published_summary())
         self.get_logger().info(self.received_summary())
         return super().destroy_node()

@@ -11,3 +11,13 @@ def format_parameter(value) -> str:
     if isinstance(value, (list, tuple)):
         return '[' + ','.join(format_parameter(v) for v in value) + ']'
     return str(value)
+
+
+def parse_parameter_value(text: str):
+    """The value of ``-p name:=text`` as rcl reads it (YAML: 0.5, true, [1,2], 'text')."""
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text

@@ -6,10 +6,10 @@ descheduled: the hypervisor's steal; a SIGSTOP; a busy CPU) or the code did. Nei
 per process) gives the longest time a process could not run. A thread of the process that
 sleeps ``tick`` s at a time does: each wake-up that comes later than asked is time the process
 was not scheduled (or not given the GIL), and the largest such delay is the figure. 200 wake-ups
-a second cost a few µs each; the thread takes the priority and CPU of the process (the stack
-moves every thread).
+a second cost 1.0 % of a core (measured, idle node), so it ticks every 10 ms (~0.5 %); the
+thread takes the priority and CPU of the process (the stack moves every thread).
 
-``GapWatch(tick=0.005).start()``; ``arm()`` when the node's data starts to flow (its first
+``GapWatch(tick=0.01).start()``; ``arm()`` when the node's data starts to flow (its first
 sample: start-up, imports and discovery are not the run), ``disarm()`` when it starts to go
 (a shutdown waits for acknowledgements holding the GIL); ``values()`` -> ``{'sched gap max
 [ms]': ..., 'sched gaps > 10 ms': n}`` for the node's diagnostics (robbit_common.diagnostics),
@@ -30,7 +30,7 @@ COUNTED_GAP = 0.010  # [s] gaps longer than this are counted
 class GapWatch:
     """A daemon thread measuring how late its wake-ups come."""
 
-    def __init__(self, tick: float = 0.005, name: str = 'robbit-sched-gap') -> None:
+    def __init__(self, tick: float = 0.01, name: str = 'robbit-sched-gap') -> None:
         if not tick > 0.0:
             raise ValueError(f'tick must be positive: {tick}')
         self.tick = tick

@@ -42,7 +42,6 @@ no ROS API; only `SimNode` translates messages and parameters to calls on it.
 
 from __future__ import annotations
 
-import os
 import time
 
 from rcl_interfaces.msg import SetParametersResult
@@ -72,6 +71,7 @@ from .sim_params import (
 
 _SENT_MASK = 4095  # feedback send times kept for the latency of the commands answering them
 _SERVICE_POLL = 0.05  # [s] wall time between executor passes (services, parameters)
+_MIN_SLEEP = 50e-6  # [s] realtime: the least the loop blocks per period, even when behind
 
 
 # --------------------------------------------------------------------------------------------
@@ -426,9 +426,10 @@ class SimNode(CountedPublishers, RobbitNode):
             time.sleep(remaining)
             self._take_commands()
         else:
-            # no time to sleep (catching up, or the host cannot keep the factor): still let
-            # the processes of the same real-time priority on this CPU run before going on
-            os.sched_yield()
+            # no time to sleep (the host cannot keep the factor): block for a moment all the
+            # same, or at SCHED_FIFO the node would hold its CPU (and the drivers and kernel
+            # threads pinned there) for as long as it is behind
+            time.sleep(_MIN_SLEEP)
 
     def _warn_slip(self) -> None:
         pacer = self.pacer
