@@ -2,6 +2,7 @@
 
 import json
 import os
+import pathlib
 import re
 import subprocess
 
@@ -170,3 +171,42 @@ def test_the_control_path_shares_one_cpu_and_the_rest_the_others(tmp_path):
         assert placed[name] and not placed[name] & chain, placed
     match = re.search(r'stack: the control path \(([\w, ]+)\) on CPU (\d+)', text)
     assert match and int(match.group(2)) in chain, text[:2000]
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason='one CPU: nothing to place')
+def test_lockstep_keeps_the_control_path_cpu_awake(tmp_path):
+    """Issue 22: the lockstep handshake is a chain of wake-ups on the control path's CPU, and
+    on a VM an idle vCPU halts (each wake-up then a trip through the hypervisor): the speed
+    depended on how busy the host was (0.35-1.9x). A SCHED_IDLE busy loop on that CPU, which
+    takes no time any task wants, keeps it awake while the run lasts."""
+    import time
+
+    out_path = tmp_path / 'stack.out'
+    cmd = [str(resolve_executable('robbit_bringup', 'stack')), '--duration', '20']
+    cmd += ['--runs-dir', str(tmp_path), '--name', 'awake', '--pacing', 'lockstep']
+    with open(out_path, 'w') as out:
+        stack = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        end = time.monotonic() + 120
+        while 'graph connected' not in out_path.read_text():
+            assert stack.poll() is None and time.monotonic() < end, out_path.read_text()
+            time.sleep(0.2)
+        text = out_path.read_text()
+        nodes = {int(p) for p in re.findall(r'started \w+ \(pid (\d+)', text)}
+        children = pathlib.Path(f'/proc/{stack.pid}/task/{stack.pid}/children').read_text()
+        children = children.split()
+        others = [int(c) for c in children if int(c) not in nodes]
+        spinners = [p for p in others if os.sched_getscheduler(p) == os.SCHED_IDLE]
+        sim = int(re.search(r'started sim_node \(pid (\d+)', text)[1])
+        placed = os.sched_getaffinity(sim)
+        spinner_cpus = [os.sched_getaffinity(p) for p in spinners]
+    finally:
+        stack.terminate()
+        stack.wait(60)
+    if "already runs another stack's control path" in text:
+        pytest.skip('every CPU of this host carries the control path of another stack now')
+    assert 'kept awake for the handshake' in text, text[:2000]
+    assert spinner_cpus == [placed] and len(placed) == 1, (spinner_cpus, placed)
+    for pid in spinners:  # gone with the run
+        stat = pathlib.Path(f'/proc/{pid}/stat')
+        assert not stat.exists() or stat.read_text().rsplit(')', 1)[1].split()[0] == 'Z'

@@ -212,6 +212,9 @@ def test_nodes_of_a_launch_process_that_dies_stop_safely(tmp_path, test_node):
         if launcher.poll() is None:
             os.killpg(launcher.pid, signal.SIGKILL)
         launcher.wait(10)
+        for pid in locals().get('pids', []):  # never leave a node behind in the domain
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
     driver_log = pathlib.Path(runs[0][1]).read_text()
     assert 'zero current commanded on shutdown' in driver_log, driver_log[-2000:]
     assert 'final: sim time' in pathlib.Path(runs[1][1]).read_text()

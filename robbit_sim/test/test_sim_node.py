@@ -273,3 +273,51 @@ def test_lockstep_times_out_logs_and_proceeds(ros_processes, test_node):
     assert sim.alive()
     sim.stop()
     assert 'lockstep: no hw/motor/command stamped 0.000 s within 0.2 s' in sim.log_path.read_text()
+
+
+def test_a_stall_of_the_sim_is_caught_up_gradually_not_in_a_burst(ros_processes, test_node):
+    """Issue 22: realtime, sim_node stopped for 70 ms (SIGSTOP/SIGCONT, four times). Measured
+    with the samples' source timestamps (the wall time the sim wrote each, so the test's own
+    scheduling does not enter): no 20 ms of the sim's wall time carries much more than
+    20 ms x realtime_catchup of sim time. The old pacer stepped the 70 ms it owed within a
+    millisecond or two, a burst the controllers' sim-time watchdogs tripped on."""
+    import os
+    import signal
+    import time
+
+    from robbit_common.polled import PolledGroup, never_dispatched, take_all
+    from robbit_common.testing import seconds
+
+    proc = start_sim(ros_processes, pacing='realtime')
+    qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.BEST_EFFORT)
+    sub = test_node.node.create_subscription(
+        HwMotorFeedback, 'hw/motor/feedback', never_dispatched, qos,
+        callback_group=PolledGroup(),
+    )  # fmt: skip
+    test_node.wait_for_publishers(sub)
+    samples = []  # (source wall time [s], sim stamp [s])
+
+    def take():
+        for msg, info in take_all(sub, raw=True):
+            samples.append((info['source_timestamp'] * 1e-9, seconds(msg.header.stamp)))
+
+    end = time.monotonic() + 30
+    while len(samples) < 500:  # running on the clock first
+        assert time.monotonic() < end, 'no samples'
+        test_node.spin_for(0.05)
+        take()
+    for _ in range(4):
+        os.kill(proc.proc.pid, signal.SIGSTOP)
+        time.sleep(0.07)
+        os.kill(proc.proc.pid, signal.SIGCONT)
+        for _ in range(10):  # 0.5 s: caught up by then (70 ms at 1.25x takes 0.28 s)
+            test_node.spin_for(0.05)
+            take()
+    samples.sort()
+    worst, first = 0.0, 0
+    for last in range(len(samples)):
+        while samples[last][0] - samples[first][0] > 0.020:
+            first += 1
+        worst = max(worst, samples[last][1] - samples[first][1])
+    print(f"largest sim-time advance in 20 ms of the sim's wall time: {worst * 1e3:.1f} ms")
+    assert worst < 0.020 * 1.25 + 0.010, worst  # a burst: ~0.09 (the 70 ms owed + 20 ms)
