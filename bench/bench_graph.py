@@ -127,16 +127,18 @@ def run_stack(
     hog = None
     with open(log_path, 'w') as log:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        while 'graph connected' not in log_path.read_text() and proc.poll() is None:
+            time.sleep(0.1)
         if steal:
-            while 'graph connected' not in log_path.read_text() and proc.poll() is None:
-                time.sleep(0.1)
             hog = faults.steal_hog(steal, duration, proc.pid)
-        # sample the middle third of the run (start-up takes a few seconds of wall time)
-        time.sleep(5.0 + duration / 3.0)
+        # sample the middle third of the run's wall time: lockstep runs faster than real
+        # time (~2x), so its third is shorter
+        third = duration / 3.0 / (2.5 if '--pacing' in args and 'lockstep' in args else 1.0)
+        time.sleep(third)
         pids = [proc.pid, *descendants(proc.pid)]
         hz = os.sysconf('SC_CLK_TCK')
         a, t0 = cpu_ticks(pids), time.monotonic()
-        time.sleep(max(2.0, duration / 3.0))
+        time.sleep(max(1.0, third))
         b, t1 = cpu_ticks(pids), time.monotonic()
         proc.wait()
     wall = time.monotonic() - start

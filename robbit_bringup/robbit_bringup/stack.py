@@ -438,6 +438,7 @@ def _claim_placement(nodes):
             CPU_CLAIM.append(claim)
             break
         taken.append(control)
+    OWN_CPUS[:] = [cpus]  # given back when the run ends (demo runs the stack in-process)
     place(os.getpid(), rest)  # the stack itself (its monitor, the log pumps) with the rest
     path = [n.name for n in nodes if n.name in graph.CONTROL_PATH]
     print(
@@ -459,6 +460,7 @@ def _place_graph(children, placement) -> None:
 
 
 CPU_CLAIM: list = []  # the lock file of the CPU this stack's control path runs on
+OWN_CPUS: list = []  # the stack's own CPUs before the placement
 
 # A busy loop below every other task (SCHED_IDLE: it runs only when nothing else wants the
 # CPU), tied to the stack like the nodes.
@@ -649,6 +651,8 @@ def run(args) -> int:
             domain_lock.close()
         while CPU_CLAIM:
             CPU_CLAIM.pop().close()
+        while OWN_CPUS:
+            place(os.getpid(), OWN_CPUS.pop())
         if bag is not None and sim_start is None and not bag_existed:
             _discard_unstarted_bag(bag)
     failed = report_exits(children, died, codes, log_dir)
