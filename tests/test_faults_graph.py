@@ -84,5 +84,5 @@ def test_fault_table(where):
     table = faults.table(faults.summarize(FOUND))
     (where / 'fault_table.txt').write_text(table + '\n')
     print(table)
-    classes = 5 if faults.can_steal() else 4  # steal needs the right to SCHED_FIFO
-    assert len({r.fault for r in FOUND}) == classes + 1, table
+    classes = 5 if faults.can_steal() else 6  # steal needs the right to SCHED_FIFO
+    assert len({r.fault for r in FOUND}) == classes, table

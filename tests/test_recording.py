@@ -91,4 +91,13 @@ def test_every_published_message_is_in_the_bag_and_reads_back_intact(tmp_path):
             for key in mine:
                 assert _same(mine[key], other[key]), f'{channel.topic}.{key}'
     assert index == recorded
-    assert summary['hops'] == len(by_rosbags.get('/robbit/brake/events', []))
+    # the summary counts the brakes of the run's --duration; the sim steps on a little while
+    # the stack stops it (further at lockstep's ~2-3x real time), and the bag holds those too
+    events = by_rosbags.get('/robbit/brake/events', [])
+    end = summary['sim_start'] + summary['sim_time']
+    stamps = [e.header.stamp.sec + e.header.stamp.nanosec * 1e-9 for e in events]
+    assert sum(t <= end - 0.05 for t in stamps) <= summary['hops'] <= len(events), (
+        summary['hops'],
+        end,
+        stamps,
+    )

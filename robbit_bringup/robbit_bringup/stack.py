@@ -574,6 +574,7 @@ def _run_for(duration, monitor, children, stop_requested, died, placement=None):
     if sim_start is None:
         return None, None
     summary = summarize(monitor, monitor.sim_time - sim_start, time.monotonic() - wall_start)
+    summary['sim_start'] = sim_start  # [s] the sim time the run's sim_time counts from
     summary['host_steal'] = steal_percent(cpu_start, cpu_times())
     return summary, sim_start
 
