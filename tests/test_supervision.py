@@ -204,7 +204,16 @@ def test_nodes_of_a_launch_process_that_dies_stop_safely(tmp_path, test_node):
     try:
         pids = json.loads(launcher.stdout.readline())
         test_node.wait_for_publishers(sub, timeout=60.0)
-        test_node.spin_for(1.0)  # the nodes run
+        # the sim stepping (its feedback reaches the driver, whose encoder goes out): both run
+        from rclpy.qos import qos_profile_sensor_data
+
+        from robbit_msgs.msg import EncoderState
+
+        encoder = []
+        test_node.node.create_subscription(
+            EncoderState, 'encoder', encoder.append, qos_profile_sensor_data
+        )
+        test_node.spin_until(lambda: len(encoder) > 10, timeout=60.0, what='encoder samples')
         os.kill(launcher.pid, signal.SIGKILL)  # the launch process alone, as kill -9 does
         gone = wait_gone(pids)
         print(f'launch process killed: its nodes gone {gone:.2f} s later')

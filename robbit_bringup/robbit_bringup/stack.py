@@ -630,7 +630,11 @@ def run(args) -> int:
     awake = None
     bag_existed = bag is not None and bag.exists()
     try:
-        placement = _claim_placement(nodes)
+        # --hardware emulated keeps every CPU: its EPOS2 link is ~20 hand-offs a cycle between
+        # motor_driver's link thread and the emulator, and on the control path's one CPU, at
+        # SCHED_FIFO beside the sim, a loaded host held it to 13 cycles/s (fresh-clone make
+        # test; 75-92 over two CPUs)
+        placement = None if args.hardware == 'emulated' else _claim_placement(nodes)
         awake = _keep_awake(args, placement)
         _start_graph(args, nodes, commands, log_dir, monitor, children, stop_requested, placement)
         print(
