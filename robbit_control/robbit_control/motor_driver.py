@@ -20,10 +20,12 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
+from robbit_common.diagnostics import ERROR, OK, WARN
 from robbit_common.heartbeat import ChangeOrHeartbeat
 from robbit_common.params import RobbitNode, check_choices, declare, pending
 from robbit_common.published import CountedPublishers
 from robbit_common.robot import COUNTS_PER_REVOLUTION, GEAR_RATIO, TORQUE_CONSTANT
+from robbit_common.sched_gap import GapWatch
 from robbit_control.driver_main import run_driver, safe_steps
 from robbit_control.links import unused_parameters
 from robbit_control.motor import (
@@ -46,6 +48,8 @@ STATUSWORD_FAULT = 0x0008  # CiA 402 statusword bit 3
 
 
 NODE_NAME = 'motor_driver'
+WATCHDOG_TIMEOUT = 0.05  # [s, sim time] the setpoint watchdog (also brake_trigger's budget)
+COMMAND_HEARTBEAT = 0.02  # [s, sim time]
 WALL_CHECK_PERIOD = 0.1  # s of wall time between two checks of the wall-time watchdog
 
 
@@ -87,6 +91,14 @@ class MotorDriver(CountedPublishers, RobbitNode):
             clock=Clock(clock_type=ClockType.STEADY_TIME),
         )
         self.add_post_set_parameters_callback(self._apply_parameters)
+        # counters on /diagnostics: the stack's health line reads them (not the log)
+        self.trips = {'watchdog': 0, 'wall_watchdog': 0}
+        self.gaps = GapWatch().start()
+        report = self.start_diagnostics()
+        report.add_values(lambda: {f'trips {kind}': n for kind, n in self.trips.items()})
+        report.add_values(self.gaps.values)
+        report.add_values(lambda: {'transport cycle rate [Hz]': self.transport.cycle_rate})
+        report.set_status(self._report_status)
         self.get_logger().info(
             f'transport {self.get_parameter("transport").value}, gear {self._model().gear_ratio}, '
             f'k_T {self._model().torque_constant} N*m/A, limits '
@@ -166,7 +178,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         declare(
             self,
             'watchdog_timeout',
-            0.05,
+            WATCHDOG_TIMEOUT,
             'zero current when no valid setpoint came for this long [s, sim time]',
             low=0.001,
             high=10.0,
@@ -183,9 +195,9 @@ class MotorDriver(CountedPublishers, RobbitNode):
         declare(
             self,
             'command_heartbeat',
-            0.02,
-            'send the motor current when it changes and at least this often [s, sim time]; '
-            '0: for every setpoint (lockstep)',
+            COMMAND_HEARTBEAT,
+            'send the motor current when it changes and at least this often [s, sim time], '
+            'below watchdog_timeout; 0: for every setpoint (lockstep)',
             low=0.0,
             high=1.0,
         )
@@ -207,6 +219,16 @@ class MotorDriver(CountedPublishers, RobbitNode):
             return result
         if pending(self, params, 'motor_direction') == 0:
             return SetParametersResult(successful=False, reason='motor_direction must be +1 or -1')
+        # the same rule at start-up and at run time: a heartbeat at or past the watchdog
+        # timeout trips the watchdog between two heartbeats (the drive's current then drops)
+        heartbeat = pending(self, params, 'command_heartbeat')
+        timeout = pending(self, params, 'watchdog_timeout')
+        if heartbeat is not None and timeout is not None and heartbeat >= timeout:
+            return SetParametersResult(
+                successful=False,
+                reason=f'command_heartbeat {heartbeat:g} s must stay below watchdog_timeout '
+                f'{timeout:g} s',
+            )
         return SetParametersResult(successful=True)
 
     def _model(self) -> MotorModel:
@@ -264,6 +286,8 @@ class MotorDriver(CountedPublishers, RobbitNode):
             self.get_logger().info('watchdog recovered: setpoints are back')
 
     def _on_feedback(self, sample: MotorFeedback) -> None:
+        if not self.gaps.armed:
+            self.gaps.arm()  # the run's scheduling gaps, from its first sample
         model = self.controller.model
         encoder = self._encoder
         if sample.stamp is not None:
@@ -285,6 +309,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         now = self._now()
         command = self.controller.on_tick(now)
         if command is not None:
+            self.trips['watchdog'] += 1
             # the reason first: whoever sees the zero current can already read why
             self.get_logger().error(command.error)
             self._command_due.offer(command.current_ma, now)
@@ -313,6 +338,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
             return  # the sim-time watchdog saw the setpoints stop: zero already, said already
         self._tripped_clock = clock
         stopped = 'the sim clock' if clock_stopped else 'the torque setpoints'
+        self.trips['wall_watchdog'] += 1
         command = self.controller.trip(
             f'wall-time watchdog: {stopped} stopped ({watch.timeout:g} s of wall time without a '
             f'new setpoint, sim time {clock:.3f} s): zero current'
@@ -320,6 +346,16 @@ class MotorDriver(CountedPublishers, RobbitNode):
         self.get_logger().error(command.error)
         self._command_due.offer(command.current_ma, clock)
         self.transport.send(command.current_ma)
+
+    def _report_status(self):
+        fault = '; '.join(
+            f for f in (self.controller.fault, self._device_fault, self.transport.fault) if f
+        )
+        if fault:
+            return ERROR, fault
+        if self.controller.watchdog_tripped:
+            return WARN, 'watchdog tripped: zero current until setpoints are back'
+        return OK, 'running'
 
     def _publish_state(self) -> None:
         controller = self.controller
@@ -342,6 +378,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         Each step on its own: when the ROS context is already gone the topic transport cannot
         publish any more, but a serial transport must still write 0 mA to the drive.
         """
+        self.gaps.disarm()  # going: waits for acknowledgements are not scheduling gaps
         safe_steps(self, self.controller.stop, self.transport.close)
         self.get_logger().info('zero current commanded on shutdown')
 
