@@ -7,7 +7,8 @@ hw/motor/feedback, hw/motor/command, motor/torque_setpoint and /clock, 250 Hz mo
 encoder, hw/motor/feedback and mocap/pose best effort (their loss is reported), the rest
 reliable with deep publisher histories so that "sent" means "delivered" (any shortfall there
 is a recorder drop). For each factor it prints what was sent, what the bag holds, the rates, and
-whether anything was dropped. Usage: python bench/bench_recorder.py [SECONDS] [FACTORS...]
+whether anything was dropped, and the recorder process's CPU (user + system over the stream,
+in cores and per message). Usage: python bench/bench_recorder.py [SECONDS] [FACTORS...]
 """
 
 import json
@@ -139,9 +140,12 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
             f'matched 1 publisher(s) on {t}' in recorder_log.read_text() for t in topics
         ):
             time.sleep(0.05)  # the recorder logs the reader side of each match
+        cpu_before, wall_before = process_cpu(recorder.pid), time.monotonic()
         publisher.stdin.write('go\n')
         publisher.stdin.flush()
         stdout, _ = publisher.communicate(timeout=seconds * 20 + 120)
+        # the recorder's CPU while the stream ran (to the publisher's last ack)
+        recorder_cpu = (process_cpu(recorder.pid) - cpu_before) / (time.monotonic() - wall_before)
         result = json.loads(next(ln for ln in stdout.splitlines() if ln.startswith('RESULT '))[7:])
     finally:  # never leave the recorder behind, whatever failed above
         recorder.send_signal(signal.SIGINT)
@@ -172,7 +176,14 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
         'file_mb': bag.stat().st_size / 1e6,
         'dropped_reliable': dropped,
         'sensor_loss': sum(sent[t] - counts.get(t, 0) for t in sensor),
+        'recorder_cpu': recorder_cpu,
     }
+
+
+def process_cpu(pid: int) -> float:
+    """CPU time [s] a process has used so far (user + system, every thread)."""
+    fields = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def claim_domain_id():
@@ -202,7 +213,9 @@ def main() -> None:
                 f'factor {factor:g}: offered {r["offered_rate"]:.0f} msg/s, recorded '
                 f'{r["recorded"]}/{r["sent"]} = {r["msg_per_s"]:.0f} msg/s, '
                 f'{r["mb_per_s"]:.2f} MB/s payload, file {r["file_mb"]:.2f} MB (zstd), '
-                f'best-effort streams lost {r["sensor_loss"]}; reliable: {verdict}',
+                f'best-effort streams lost {r["sensor_loss"]}; reliable: {verdict}; '
+                f'recorder CPU {r["recorder_cpu"]:.3f} cores '
+                f'({1e6 * r["recorder_cpu"] / max(r["msg_per_s"], 1e-9):.1f} us/message)',
                 flush=True,
             )
 
