@@ -1,4 +1,4 @@
-"""Install robbit_bag (a library: no executables)."""
+"""Install robbit_bag: the library and its one executable, `bag` (robbit-bag, setup.cfg)."""
 
 import os
 import sys
@@ -10,5 +10,5 @@ from robbit_setup import robbit_setup
 
 robbit_setup(
     'robbit_bag',
-    'Robbit bags (ROS-free): the rosbag2-convention MCAP writer and reader.',
+    'Robbit bags (ROS-free): the rosbag2-convention MCAP writer and reader, robbit-bag.',
 )
