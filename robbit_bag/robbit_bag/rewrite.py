@@ -57,9 +57,9 @@ def topic_selector(
         return any(name == t or name.endswith('/' + t.lstrip('/')) for t in names)
 
     def keep(name: str) -> bool:
-        if topics or include is not None:
-            if not (named(name, topics) or (include is not None and include.search(name))):
-                return False
+        chosen = named(name, topics) or (include is not None and include.search(name))
+        if (topics or include is not None) and not chosen:
+            return False
         if named(name, exclude_topics):
             return False
         return not (exclude is not None and exclude.search(name))
