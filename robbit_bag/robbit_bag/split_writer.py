@@ -199,15 +199,23 @@ class SplitBagWriter:
         with self._lock:
             return {name: t['count'] for name, t in self.topics.items()}
 
-    def close(self, custom_data: Mapping[str, str] | None = None) -> None:
-        """Finish the current file and write the final ``metadata.yaml``. Idempotent."""
+    def close(
+        self, custom_data: Mapping[str, str] | None = None, drop_empty_last: bool = False
+    ) -> None:
+        """Finish the current file and write the final ``metadata.yaml``. Idempotent.
+
+        drop_empty_last: remove the current file when it holds no message and an earlier one
+        exists (snapshot mode: the file opened after the last snapshot)."""
         with self._lock:
             if self.closed:
                 return
             if custom_data:
                 self.custom_data.update({str(k): str(v) for k, v in custom_data.items()})
             self._current.close(custom_data=self.custom_data)
-            self.files.append(self._file_record(self._current))
+            if drop_empty_last and self.files and not sum(self._current.counts().values()):
+                self._current.path.unlink()
+            else:
+                self.files.append(self._file_record(self._current))
             self.closed = True
             write_metadata(self.path, self._metadata())
 

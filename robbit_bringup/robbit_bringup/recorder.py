@@ -51,8 +51,10 @@ import importlib.metadata
 import json
 import os
 import pathlib
+import re
 import subprocess
 import sys
+import time
 
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
@@ -69,8 +71,11 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 from rclpy.signals import SignalHandlerOptions
+from std_srvs.srv import Trigger
 import yaml
 
+from robbit_bag.layout import split_directory
+from robbit_bag.split_writer import SnapshotCache, SplitBagWriter
 from robbit_bag.writer import (
     COMPRESSIONS,
     McapBagWriter,
@@ -230,6 +235,72 @@ RECORDER_PARAMETERS = (
         True,
     ),
     ParamSpec('fsync', False, '', 'fsync on every flush (power-loss safety)', read_only=True),
+    # rosbag2's recorder options (ros2 bag record --max-bag-size, ...), with their names
+    ParamSpec(
+        'max_bag_size',
+        0,
+        'bytes',
+        'split: start the next file of the bag directory once a file has this many bytes '
+        '(checked at each flush); 0: no limit',
+        0,
+        2**62,
+        True,
+    ),
+    ParamSpec(
+        'max_bag_duration',
+        0.0,
+        's',
+        'split: start the next file before a message this long (log time) after the '
+        "file's first; 0: no limit",
+        0.0,
+        1e9,
+        True,
+    ),
+    ParamSpec(
+        'snapshot_mode',
+        False,
+        '',
+        'keep the last messages in memory (max_cache_size, max_cache_duration) and write them '
+        'only on ~/snapshot, one file per snapshot',
+        read_only=True,
+    ),
+    ParamSpec(
+        'max_cache_size',
+        100 * 1024 * 1024,
+        'bytes',
+        'snapshot mode: the most message payload kept; 0: no byte limit',
+        0,
+        2**62,
+        True,
+    ),
+    ParamSpec(
+        'max_cache_duration',
+        0.0,
+        's',
+        'snapshot mode: keep the messages of the last this many s of log time; 0: no limit',
+        0.0,
+        1e6,
+        True,
+    ),
+    ParamSpec('start_paused', False, '', 'start paused (~/resume starts writing)', read_only=True),
+    ParamSpec(
+        'regex',
+        '',
+        '',
+        "also record every topic whose name matches this (re.search); given without 'topics', "
+        'it alone chooses',
+        read_only=True,
+    ),
+    ParamSpec(
+        'exclude_regex', '', '', 'never record a topic whose name matches this', read_only=True
+    ),
+    ParamSpec(
+        'exclude_topics',
+        [''],
+        '',
+        "never record these topics (relative names resolve in the namespace; '' is none)",
+        read_only=True,
+    ),
 )
 
 
@@ -250,7 +321,21 @@ class Recorder(RobbitNode):
         self.bag = self._open_bag(values)
 
         self.record_all = ALL_TOPICS in topics
-        self.wanted = {self.resolve_topic_name(t) for t in topics if t != ALL_TOPICS}
+        self.include = re.compile(values['regex']) if values['regex'] else None
+        self.exclude = re.compile(values['exclude_regex']) if values['exclude_regex'] else None
+        if self.include is not None and 'topics' not in self._parameter_overrides:
+            topics = []  # the regex alone chooses (rosbag2: -e without --topics)
+        self.excluded = {self.resolve_topic_name(t) for t in values['exclude_topics'] if t}
+        self.wanted = {
+            name
+            for name in (self.resolve_topic_name(t) for t in topics if t and t != ALL_TOPICS)
+            if self._allowed(name)
+        }
+        self.paused = bool(values['start_paused'])
+        self.paused_messages = 0  # taken while paused: not written (not lost)
+        self.pause_log: list[tuple[str, int | None]] = []  # (pause/resume, log time)
+        self.splits = 0
+        self.snapshots = 0
         self.records: dict[str, dict] = {}  # topic -> subscription, type, QoS, definition
         self.skipped: set[str] = set()
         self.clock_ns: int | None = None
@@ -273,10 +358,29 @@ class Recorder(RobbitNode):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.discovery_period, self.discover, clock=steady)
         self.create_timer(self.flush_period, self.bag.flush, clock=steady)
+        for name, callback in (
+            ('~/pause', self._on_pause),
+            ('~/resume', self._on_resume),
+            ('~/is_paused', self._on_is_paused),
+            ('~/split_bagfile', self._on_split),
+            ('~/snapshot', self._on_snapshot),
+        ):
+            self.create_service(Trigger, name, callback)
+        chosen = ['every topic'] if self.record_all else sorted(self.wanted)
+        if self.include is not None:
+            chosen.append(f'topics matching {self.include.pattern!r}')
         self.get_logger().info(
             f'recording to {self.bag.path} ({values["compression"]}, flush every '
-            f'{self.flush_period} s, {"sim" if self.sim_time else "system"} time): '
-            + ('every topic' if self.record_all else ', '.join(sorted(self.wanted)))
+            f'{self.flush_period} s, {"sim" if self.sim_time else "system"} time'
+            + (f', {self._layout}' if self._layout else '')
+            + (', paused' if self.paused else '')
+            + '): '
+            + ', '.join(chosen)
+            + (
+                f'; never {self.exclude.pattern!r}, ' + ', '.join(sorted(self.excluded))
+                if self.exclude is not None or self.excluded
+                else ''
+            )
         )
         self.subscribe_expected()
         self.discover()
@@ -286,14 +390,50 @@ class Recorder(RobbitNode):
         output, compression = values['output'], values['compression']
         parameters, source = load_run_parameters(values['run_parameters'])
         version = project_version()
-        bag = McapBagWriter(
-            output,
-            compression=compression,
-            fsync=values['fsync'],
-            overwrite=values['overwrite'],
-            library=f'robbit_recorder/{version["project_version"]} (mcap-python '
-            f'{importlib.metadata.version("mcap")})',
+        library = (
+            f'robbit_recorder/{version["project_version"]} (mcap-python '
+            f'{importlib.metadata.version("mcap")})'
         )
+        self.cache = None
+        self._layout = ''
+        split = values['max_bag_size'] or values['max_bag_duration'] or values['snapshot_mode']
+        if split or pathlib.Path(output).suffix != '.mcap':
+            # a rosbag2 bag directory: <dir>/metadata.yaml + <dir>/<dir>_N.mcap
+            bag = SplitBagWriter(
+                split_directory(output),
+                max_bag_size=values['max_bag_size'],
+                max_bag_duration=values['max_bag_duration'],
+                compression=compression,
+                fsync=values['fsync'],
+                overwrite=values['overwrite'],
+                library=library,
+            )
+            limits = [
+                f'{values["max_bag_size"]} bytes' if values['max_bag_size'] else '',
+                f'{values["max_bag_duration"]:g} s' if values['max_bag_duration'] else '',
+            ]
+            self._layout = 'bag directory' + (
+                ', split every ' + ' or '.join(x for x in limits if x) if any(limits) else ''
+            )
+            if values['snapshot_mode']:
+                self.cache = SnapshotCache(values['max_cache_size'], values['max_cache_duration'])
+                self._layout += (
+                    f', snapshot mode (cache {values["max_cache_size"]} bytes'
+                    + (
+                        f', {values["max_cache_duration"]:g} s'
+                        if values['max_cache_duration']
+                        else ''
+                    )
+                    + ')'
+                )
+        else:
+            bag = McapBagWriter(
+                output,
+                compression=compression,
+                fsync=values['fsync'],
+                overwrite=values['overwrite'],
+                library=library,
+            )
         recorder_params = {
             'output': output,
             'topics': list(values['topics']),
@@ -303,7 +443,20 @@ class Recorder(RobbitNode):
             'poll_period': self.poll_period,
             'use_sim_time': self.sim_time,
             'namespace': self.get_namespace(),
+            **{
+                k: values[k]
+                for k in (
+                    'max_bag_size',
+                    'max_bag_duration',
+                    'snapshot_mode',
+                    'max_cache_size',
+                    'max_cache_duration',
+                )
+            },
         }
+        record = (
+            {'every_file': True} if isinstance(bag, SplitBagWriter) else {}
+        )  # each file of a directory describes the run
         bag.add_metadata(
             'robbit',
             {
@@ -315,6 +468,7 @@ class Recorder(RobbitNode):
                 'parameters_source': source,
                 'recorder': json.dumps(recorder_params, sort_keys=True),
             },
+            **record,
         )
         bag.flush()
         return bag
@@ -328,7 +482,106 @@ class Recorder(RobbitNode):
                 )
             if param.name == 'output' and not str(param.value).strip():
                 return SetParametersResult(successful=False, reason='output must be a path')
+            if param.name in ('regex', 'exclude_regex') and param.value:
+                try:
+                    re.compile(param.value)
+                except re.error as error:
+                    return SetParametersResult(
+                        successful=False, reason=f'{param.name} {param.value!r}: {error}'
+                    )
+        names = {p.name: p.value for p in params}
+        if names.get('snapshot_mode') and not (
+            self._value_of('max_cache_size', names) or self._value_of('max_cache_duration', names)
+        ):
+            return SetParametersResult(
+                successful=False,
+                reason='snapshot_mode needs max_cache_size or max_cache_duration > 0',
+            )
         return SetParametersResult(successful=True)
+
+    def _value_of(self, name: str, changes: dict):
+        """A parameter's value in a change set, else its override, else its default."""
+        if name in changes:
+            return changes[name]
+        override = getattr(self, '_parameter_overrides', {}).get(name)
+        if override is not None:
+            return override.value
+        return next(spec.default for spec in RECORDER_PARAMETERS if spec.name == name)
+
+    def _allowed(self, name: str) -> bool:
+        """Not excluded by exclude_topics or exclude_regex."""
+        return name not in self.excluded and not (
+            self.exclude is not None and self.exclude.search(name)
+        )
+
+    def _selected(self, name: str) -> bool:
+        """Whether a discovered topic is recorded (topics, '*', regex; minus the exclusions)."""
+        if name in self.wanted:
+            return True
+        if not self._allowed(name) or name in _NEVER_RECORDED:
+            return False
+        return self.record_all or (self.include is not None and bool(self.include.search(name)))
+
+    # -- services -----------------------------------------------------------------------------
+
+    def _now_ns(self) -> int | None:
+        """The recorder's log time now: the sim clock it follows, else system time."""
+        return self.clock_ns if self.sim_time else time.time_ns()
+
+    def _on_pause(self, request, response):
+        self.take_all()  # what arrived before the call is written
+        if not self.paused:
+            self.paused = True
+            self.pause_log.append(('pause', self._now_ns()))
+        response.success = True
+        response.message = f'paused at log time {_seconds(self._now_ns())}'
+        self.get_logger().info(f'~/pause: {response.message}')
+        return response
+
+    def _on_resume(self, request, response):
+        self.take_all()  # what arrived during the pause is left out
+        if self.paused:
+            self.paused = False
+            self.pause_log.append(('resume', self._now_ns()))
+        response.success = True
+        response.message = f'recording from log time {_seconds(self._now_ns())}'
+        self.get_logger().info(f'~/resume: {response.message}')
+        return response
+
+    def _on_is_paused(self, request, response):
+        response.success = self.paused  # rosbag2's IsPaused.paused
+        response.message = 'paused' if self.paused else 'recording'
+        return response
+
+    def _on_split(self, request, response):
+        if not isinstance(self.bag, SplitBagWriter):
+            response.success = False
+            response.message = (
+                f'{self.bag.path} is one file: give output a directory name (no .mcap), '
+                'max_bag_size, max_bag_duration or snapshot_mode for a bag that splits'
+            )
+            return response
+        self.take_all()  # what has arrived goes into the file being closed
+        closed = self.bag.split()
+        self.splits += 1
+        response.success = True
+        response.message = f'closed {closed.name}; now writing {self.bag.current_path.name}'
+        self.get_logger().info(f'~/split_bagfile: {response.message}')
+        return response
+
+    def _on_snapshot(self, request, response):
+        if self.cache is None:
+            response.success = False
+            response.message = 'not in snapshot mode (snapshot_mode:=true)'
+            return response
+        self.take_all()
+        now = self._now_ns()
+        path, count = self.bag.snapshot(self.cache, now)
+        self.snapshots += 1
+        response.success = True
+        response.message = f'wrote {count} messages up to log time {_seconds(now)} to {path}'
+        self.get_logger().info(f'~/snapshot: {response.message}')
+        return response
 
     # -- discovery ----------------------------------------------------------------------------
 
@@ -342,7 +595,7 @@ class Recorder(RobbitNode):
         """
         for relative, (type_name, reliability, durability) in EXPECTED_TOPICS.items():
             name = self.resolve_topic_name(relative)
-            if name in self.wanted:
+            if name in self.wanted or (self.include is not None and self._selected(name)):
                 self._subscribe(name, type_name, reliability, durability)
 
     def discover(self) -> None:
@@ -350,7 +603,7 @@ class Recorder(RobbitNode):
         for name, types in self.get_topic_names_and_types():
             if name in self.skipped:
                 continue
-            if not (name in self.wanted or (self.record_all and name not in _NEVER_RECORDED)):
+            if not self._selected(name):
                 continue
             record = self.records.get(name)
             count = self.count_publishers(name)
@@ -552,6 +805,9 @@ class Recorder(RobbitNode):
             log_time = record['last_log_time']
         else:
             record['last_log_time'] = log_time
+        if self.paused:
+            self.paused_messages += 1
+            return
         publish_time = log_time if source is None else source
         if not 0 <= publish_time <= UINT64_MAX:
             self.unstampable += 1
@@ -562,7 +818,10 @@ class Recorder(RobbitNode):
             )
             publish_time = log_time
         try:
-            self.bag.write(name, data, log_time, publish_time, sequence & 0xFFFFFFFF)
+            if self.cache is None:
+                self.bag.write(name, data, log_time, publish_time, sequence & 0xFFFFFFFF)
+            else:
+                self.cache.add(name, bytes(data), log_time, publish_time, sequence & 0xFFFFFFFF)
         except Exception as error:  # a bad message must not end the recording
             self.write_errors += 1
             self.get_logger().error(
@@ -609,10 +868,27 @@ class Recorder(RobbitNode):
             'lost_total': str(sum(losses.values())),
             'unstampable_messages': str(self.unstampable),
             'write_errors': str(self.write_errors),
+            'paused_messages': str(self.paused_messages),
+            'pauses': json.dumps(self.pause_log),
+            'splits': str(self.splits),
+            'snapshots': str(self.snapshots),
         }
         self.bag.add_metadata('robbit_recorder', health)
-        self.bag.close(custom_data={'recorder': 'robbit_bringup/recorder', **health})
+        custom = {'recorder': 'robbit_bringup/recorder', **health}
+        if isinstance(self.bag, SplitBagWriter):
+            if self.cache is not None and len(self.cache):
+                self.get_logger().info(
+                    f'snapshot mode: {len(self.cache)} messages in the cache were not asked for '
+                    '(no ~/snapshot since): not written'
+                )
+            self.bag.close(custom_data=custom, drop_empty_last=self.cache is not None)
+        else:
+            self.bag.close(custom_data=custom)
         return self.bag.counts()
+
+
+def _seconds(ns: int | None) -> str:
+    return 'unknown (no clock yet)' if ns is None else f'{ns * 1e-9:.6f} s'
 
 
 def main(args=None) -> int:

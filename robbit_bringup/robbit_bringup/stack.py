@@ -69,6 +69,7 @@ def parse_args(argv):
         default='sim',
         help='sim: hw/* topics; emulated: serial drivers against device emulators on ptys',
     )
+    _recorder_arguments(parser)
     parser.add_argument('--name', help='run name (default: a timestamp); bag runs/<name>.mcap')
     parser.add_argument('--runs-dir', type=pathlib.Path, default=pathlib.Path('runs'))
     parser.add_argument('--summary-json', type=pathlib.Path, help='also write the summary here')
@@ -107,6 +108,66 @@ def parse_args(argv):
             'docs/hardware.md (ros2 run robbit_control motor_driver/brake_trigger with ports)'
         )
     return args
+
+
+# The recorder's rosbag2 options: flag -> (recorder parameter, type); docs/analysis.md.
+RECORDER_FLAGS = {
+    'max_bag_size': int,
+    'max_bag_duration': float,
+    'snapshot_mode': bool,
+    'max_cache_size': int,
+    'max_cache_duration': float,
+    'start_paused': bool,
+    'regex': str,
+    'exclude_regex': str,
+    'exclude_topics': list,
+}
+
+
+def _recorder_arguments(parser) -> None:
+    """The recorder's options, named as ``ros2 bag record`` names them."""
+    group = parser.add_argument_group(
+        'recorder (ros2 bag record options; a split or snapshot bag is a directory runs/<name>/)'
+    )
+    group.add_argument(
+        '--max-bag-size', type=int, metavar='BYTES', help='split files at this size'
+    )
+    group.add_argument('--max-bag-duration', type=float, metavar='S', help='split files every S s')
+    group.add_argument(
+        '--snapshot-mode',
+        action='store_true',
+        default=None,
+        help='keep the last messages in memory; write them on the recorder ~/snapshot service',
+    )
+    group.add_argument('--max-cache-size', type=int, metavar='BYTES', help='snapshot cache size')
+    group.add_argument('--max-cache-duration', type=float, metavar='S', help='snapshot window')
+    group.add_argument(
+        '--start-paused',
+        action='store_true',
+        default=None,
+        help='the recorder starts paused (its ~/resume starts writing)',
+    )
+    group.add_argument('--regex', help='also record topics matching this')
+    group.add_argument('--exclude-regex', help='never record topics matching this')
+    group.add_argument('--exclude-topics', nargs='+', metavar='TOPIC', help='never these')
+
+
+def recorder_overrides(args) -> list[tuple[str, object]]:
+    """(parameter, value) for the recorder from the stack's recorder flags that were given."""
+    out = []
+    for name, kind in RECORDER_FLAGS.items():
+        value = getattr(args, name, None)
+        if value is None:
+            continue
+        if kind in (int, float) and not (math.isfinite(value) and value >= 0):
+            raise StackError(f'--{name.replace("_", "-")} must be >= 0, got {value}')
+        out.append((name, value))
+    return out
+
+
+def splits(args) -> bool:
+    """Whether the recording is a bag directory (split or snapshot), not one file."""
+    return bool(args.max_bag_size or args.max_bag_duration or args.snapshot_mode)
 
 
 def parse_overrides(items) -> dict[str, list[tuple[str, str]]]:
@@ -157,11 +218,18 @@ def _plan(args):
         overrides.setdefault(node_name, [])[:0] = list(values.items())
     if bag is not None:
         bag = pathlib.Path(bag)
+        if splits(args):
+            from robbit_bag.layout import split_directory
+
+            bag = split_directory(bag)  # runs/<name>/: metadata.yaml + <name>_N.mcap
         bag.parent.mkdir(parents=True, exist_ok=True)
         overrides.setdefault('recorder', [])[:0] = [
             ('output', str(bag)),
             ('run_parameters', str(pathlib.Path(config).resolve())),
+            *recorder_overrides(args),
         ]
+    elif recorder_overrides(args):
+        raise StackError('recorder options given with --no-record')
 
     commands = {
         n.name: [
@@ -412,7 +480,12 @@ def _discard_unstarted_bag(bag: pathlib.Path) -> None:
     """A run whose sim clock never moved recorded nothing of a run: its bag (the recorder's
     header and metadata, ~20 KB) would only be mistaken for one. Removed, and said so."""
     try:
-        bag.unlink()
+        if bag.is_dir():
+            import shutil
+
+            shutil.rmtree(bag)
+        else:
+            bag.unlink()
     except FileNotFoundError:
         return
     print(f'stack: removed {bag}: the run never started')

@@ -98,6 +98,7 @@ def publish_main(argv):
     parser.add_argument('--wait-go', action='store_true', help='after READY, wait for "go"')
     parser.add_argument('--jump-back-at', type=int, help='clock and stamps restart at this step')
     parser.add_argument('--clock-every', type=int, default=1, help='/clock at every Nth step')
+    parser.add_argument('--progress', action='store_true', help="'STEP <n>' every 50 steps")
     args = parser.parse_args(argv)
 
     rclpy.init()
@@ -148,6 +149,8 @@ def publish_main(argv):
         index += 1
         if args.forever and index % 50 == 0:
             print(f'SENT_AT {time.time():.6f} {index}', flush=True)
+        if args.progress and index % 50 == 0:
+            print(f'STEP {index}', flush=True)
         if index == args.count and not args.forever:
             for topic, pub in [*publishers.items(), ('/clock', clock_pub)]:
                 if topic not in BEST_EFFORT:

@@ -137,6 +137,17 @@ class TestNode:
             f'{count} publisher(s) on {subscription.topic_name}',
         )
 
+    def call(self, srv_type, name: str, request=None, timeout: float = 15.0):
+        """Call a service over DDS (waiting for it to appear); its response."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            self.spin_until(client.service_is_ready, timeout, f'service {name}')
+            future = client.call_async(request if request is not None else srv_type.Request())
+            self.spin_until(future.done, timeout, f'the response of {name}')
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
     def lockstep_sample(self, clock, publisher, msg, t: float, answers: dict, what: str):
         """/clock to ``t`` [s] and the sample ``msg``, then spin until ``answers`` (keyed by the
         stamp in s, rounded to 1 µs) holds the node's answer to it, which is returned. Sent up
