@@ -28,7 +28,8 @@ from robbit_analysis.metrics import (
     GaitFigures,
     compute_gait_figures,
 )
-from robbit_bag.reader import BagError, Run, describe_salvage, read_bag, read_columns
+from robbit_bag.bag import read_bag, read_columns  # a file or a bag directory
+from robbit_bag.reader import BagError, Run, describe_salvage
 from robbit_sim.mocap_frames import poses_to_planar
 
 TOPICS = ('sim/state', 'mocap/pose', 'brake/events', 'motor/state')
@@ -297,7 +298,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog='analyze', description='Gait figures, report and plots of Robbit bags (MCAP).'
     )
-    parser.add_argument('bags', nargs='+', metavar='BAG', help='.mcap files')
+    parser.add_argument(
+        'bags', nargs='+', metavar='BAG', help='.mcap files or bag directories (split runs)'
+    )
     parser.add_argument('--out', required=True, type=pathlib.Path, help='output directory')
     parser.add_argument('--window', type=float, default=DEFAULT_WINDOW, help='window [s]')
     parser.add_argument(

@@ -23,7 +23,8 @@ import sys
 import numpy as np
 
 from robbit_analysis import scene
-from robbit_bag.reader import BagError, read_bag
+from robbit_bag.bag import read_bag  # a file or a bag directory
+from robbit_bag.reader import BagError
 from robbit_sim.mocap_frames import poses_to_planar
 
 TOPICS = ('sim/state', 'motor/state', 'mocap/pose', 'brake/command')

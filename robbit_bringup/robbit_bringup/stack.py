@@ -161,6 +161,8 @@ def recorder_overrides(args) -> list[tuple[str, object]]:
             continue
         if kind in (int, float) and not (math.isfinite(value) and value >= 0):
             raise StackError(f'--{name.replace("_", "-")} must be >= 0, got {value}')
+        if kind is str:  # YAML-quoted: a regex such as [a-z]+ is no list
+            value = "'" + value.replace("'", "''") + "'"
         out.append((name, value))
     return out
 
