@@ -32,6 +32,7 @@ encoder                robbit_msgs/msg/EncoderState     best_effort  volatile   
 brake/command          robbit_msgs/msg/BrakeCommand     reliable     volatile         view  on change
 brake/events           robbit_msgs/msg/BrakeEvent       reliable     transient_local  view  one per trigger
 sim/state              robbit_msgs/msg/RobotState       reliable     volatile         view  1 kHz, one per sim sample
+sim/paused             std_msgs/msg/Bool                reliable     transient_local  -     on ~/pause and ~/resume
 hw/motor/command       robbit_msgs/msg/HwMotorCommand   reliable     volatile         -     every feedback sample
 hw/motor/feedback      robbit_msgs/msg/HwMotorFeedback  best_effort  volatile         -     1 kHz (sim), EPOS2 cycle
 hw/servo/command       robbit_msgs/msg/HwServoCommand   reliable     volatile         -     on change

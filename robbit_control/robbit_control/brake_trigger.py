@@ -31,6 +31,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
+from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
 from robbit_common import robot
@@ -130,6 +131,11 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self._wall_watch = StallWatch(value('encoder_wall_timeout').value)
         self.create_timer(
             0.1, self._check_encoder_wall, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+        # ... except while the sim is paused (its ~/pause stops the clock on purpose)
+        self._sim_paused = False
+        self._paused_sub = self.create_subscription(
+            Bool, 'sim/paused', self._on_sim_paused, contract_qos('sim/paused', 1)
         )
         self.add_post_set_parameters_callback(self._apply_parameters)
         p = self.logic.cycle.params
@@ -489,8 +495,14 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             return
         self._go_stale(step, f'no sample for {step.elapsed:.3f} s', stale_brake)
 
+    def _on_sim_paused(self, msg: Bool) -> None:
+        self._sim_paused = bool(msg.data)
+
     def _check_encoder_wall(self) -> None:
         watch = self._wall_watch
+        if self._sim_paused and self._paused_sub.get_publisher_count():
+            watch.hold(time.monotonic())  # sim time stands still on purpose
+            return
         if not watch.check(self.logic.last_sample, time.monotonic()):
             return
         stale_brake = self.get_parameter('stale_brake').value

@@ -198,6 +198,12 @@ class StallWatch:
             return True
         return False
 
+    def hold(self, wall: float) -> None:
+        """The clock stands still on purpose (the sim is paused): a stall counts from ``wall``
+        [s] on, so the time paused never trips it."""
+        if self._since is not None:
+            self._since = wall
+
     @property
     def value(self):
         """The value last seen."""

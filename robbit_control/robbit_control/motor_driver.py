@@ -19,10 +19,12 @@ import time
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_msgs.msg import Bool
 
 from robbit_common.heartbeat import ChangeOrHeartbeat
 from robbit_common.params import RobbitNode, check_choices, declare, pending
 from robbit_common.published import CountedPublishers
+from robbit_common.qos import contract_qos
 from robbit_common.robot import COUNTS_PER_REVOLUTION, GEAR_RATIO, TORQUE_CONSTANT
 from robbit_control.driver_main import run_driver, safe_steps
 from robbit_control.links import unused_parameters
@@ -85,6 +87,12 @@ class MotorDriver(CountedPublishers, RobbitNode):
             WALL_CHECK_PERIOD,
             self._check_wall_watchdog,
             clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
+        # A paused sim stops the clock on purpose (its ~/pause): the wall-time watchdog holds
+        # while sim/paused says so and its publisher is there (docs/sim.md)
+        self._sim_paused = False
+        self._paused_sub = self.create_subscription(
+            Bool, 'sim/paused', self._on_sim_paused, contract_qos('sim/paused', 1)
         )
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(
@@ -302,9 +310,16 @@ class MotorDriver(CountedPublishers, RobbitNode):
         self.get_logger().info(f'wall-time watchdog: the sim clock moves again (t={now:.3f} s)')
         return True
 
+    def _on_sim_paused(self, msg: Bool) -> None:
+        self._sim_paused = bool(msg.data)
+
     def _check_wall_watchdog(self) -> None:
         watch = self._wall_watch
         clock = self._now()
+        if self._sim_paused and self._paused_sub.get_publisher_count():
+            watch.hold(time.monotonic())  # sim time stands still on purpose
+            self._clock_at_check = clock
+            return
         clock_stopped = clock == self._clock_at_check  # not moved in the last 0.1 s of wall time
         self._clock_at_check = clock
         if not watch.check(self.controller.watchdog.last_feed, time.monotonic()):

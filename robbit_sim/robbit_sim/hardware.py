@@ -209,6 +209,24 @@ class SimulatedHardware:
         self._clear_accumulators()
         self.resets += 1
 
+    def set_robot_state(self, q, u) -> str:
+        """Devices at power-up and the robot at q = (x, y, phi, theta), u = their rates (SI);
+        time unchanged. Returns '' or why the state was refused (then nothing changes)."""
+        values = [float(v) for v in (*q, *u)]
+        if len(values) != 8 or not all(math.isfinite(v) for v in values):
+            return f'a state is 8 finite numbers (x, y, phi, theta and their rates), got {values}'
+        gap = float(self.sim.shape.gap(values[1], values[2]))
+        if gap < -1e-6:
+            return (
+                f'the foot would be {-gap * 1e3:.3f} mm below the ground (y {values[1]:g} m at '
+                f'phi {values[2]:g} rad; on the ground y - gap = {values[1] - gap:.6f} m)'
+            )
+        self.reset()  # devices and brake state; counted as a reset
+        self.sim.set_state(values[:4], values[4:])
+        if self._compiled is not None:
+            self._compiled.snapshot()
+        return ''
+
 
 def build_hardware(values: dict, backend: str = 'numba') -> SimulatedHardware:
     """SimulatedHardware from the sim_node parameter values (sim_params.SIM_SPECS names)."""

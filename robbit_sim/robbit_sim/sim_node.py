@@ -46,15 +46,19 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from robbit_common import params as robbit_params
 from robbit_common.params import STARTUP_ERRORS, RobbitNode, declare_all, startup_failed
 from robbit_common.polled import MessageWait, PolledGroup
 from robbit_common.published import CountedPublishers
+from robbit_common.qos import contract_qos
 from robbit_common.stop_flag import StopFlag, stop_on_signals
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand, RobotState
+from robbit_msgs.srv import SetRobotState, StepSimulation
 
 from .hardware import NS_PER_S, PeriodState, SimulatedHardware, build_hardware  # noqa: F401
 from .sim_params import (
@@ -65,6 +69,7 @@ from .sim_params import (
 
 _SENT_MASK = 4095  # feedback send times kept for the latency of the commands answering them
 _SERVICE_POLL = 0.05  # [s] wall time between executor passes (services, parameters)
+_PAUSED_POLL = 0.02  # [s] wall time between executor passes while paused
 
 
 # --------------------------------------------------------------------------------------------
@@ -128,6 +133,7 @@ class SimNode(CountedPublishers, RobbitNode):
         self._command_wait = MessageWait(self, (self.motor_sub, self.servo_sub))
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/start', self._on_start)
+        self._init_simulation_control()
 
         self._running = self._values['autostart']
         self._command_stamp_ns = -1  # stamp of the newest hw/motor/command
@@ -246,6 +252,161 @@ class SimNode(CountedPublishers, RobbitNode):
         response.message = 'already running' if self._running else 'started'
         self._running = True
         return response
+
+    # -- simulation control (simulation_interfaces' operations, docs/sim.md) ----------------
+
+    def _init_simulation_control(self) -> None:
+        """~/pause, ~/resume, ~/is_paused, ~/step_simulation, ~/set_robot_state, sim/paused.
+
+        Requests take effect at a period boundary, between two periods (as ~/reset): the loop
+        applies them and answers (the service callbacks are coroutines waiting for that)."""
+        # latched: a controller that joins late still learns that the clock stands still
+        self.paused_pub = self.create_publisher(Bool, 'sim/paused', contract_qos('sim/paused', 1))
+        self.create_service(Trigger, '~/pause', self._on_pause)
+        self.create_service(Trigger, '~/resume', self._on_resume)
+        self.create_service(Trigger, '~/is_paused', self._on_is_paused)
+        self.create_service(StepSimulation, '~/step_simulation', self._on_step)
+        self.create_service(SetRobotState, '~/set_robot_state', self._on_set_robot_state)
+        self._paused = False
+        self._pause_requested: bool | None = None  # True: pause, False: resume (next boundary)
+        self._steps_left = 0  # periods a ~/step_simulation still runs
+        self._step_from_ns = 0
+        self._waiters: list[tuple[str, Future]] = []  # answered by the loop
+        self._state_request = None  # (q, u) for ~/set_robot_state
+        self._paused_since = None  # wall time the current pause began
+        self.paused_wall = 0.0  # [s] wall time spent paused (the real-time factor leaves it out)
+        self.pauses = 0
+        self.stepped_periods = 0
+        self.paused_pub.publish(Bool(data=False))
+
+    def _answer(self, kind: str, text: str) -> None:
+        for waiting, future in [w for w in self._waiters if w[0] == kind]:
+            future.set_result(text)
+            self._waiters.remove((waiting, future))
+
+    def _wait_for_loop(self, kind: str) -> Future:
+        future = Future()
+        self._waiters.append((kind, future))
+        return future
+
+    async def _on_pause(self, request, response):
+        if self._paused:
+            response.success = True
+            response.message = f'already paused at sim time {self.hw.time_ns / NS_PER_S:.6f} s'
+            return response
+        self._pause_requested = True
+        response.message = await self._wait_for_loop('pause')
+        response.success = True
+        return response
+
+    async def _on_resume(self, request, response):
+        if not self._paused:
+            self._pause_requested = None
+            response.success = True
+            response.message = 'not paused'
+            return response
+        self._pause_requested = False
+        response.message = await self._wait_for_loop('resume')
+        response.success = True
+        return response
+
+    def _on_is_paused(self, request, response):
+        response.success = self._paused  # simulation_interfaces' STATE_PAUSED
+        response.message = (
+            f'{"paused" if self._paused else "playing"} at sim time '
+            f'{self.hw.time_ns / NS_PER_S:.6f} s, pacing {self._values["pacing"]}'
+        )
+        return response
+
+    async def _on_step(self, request, response):
+        if not self._paused or self._steps_left:
+            response.success = False
+            response.status_message = (
+                'stepping runs from a paused simulation: call ~/pause first'
+                if not self._paused
+                else f'still stepping ({self._steps_left} periods left)'
+            )
+            return response
+        if request.steps == 0:
+            response.success = False
+            response.status_message = 'steps must be at least 1'
+            return response
+        self._step_from_ns = self.hw.time_ns
+        self._steps_left = int(request.steps)
+        response.status_message = await self._wait_for_loop('step')
+        response.success = True
+        return response
+
+    async def _on_set_robot_state(self, request, response):
+        q = (request.x, request.y, request.phi, request.flywheel_angle)
+        u = (request.x_dot, request.y_dot, request.phi_dot, request.flywheel_velocity)
+        self._state_request = (q, u)
+        problem = await self._wait_for_loop('state')
+        response.success = not problem.startswith('refused')
+        response.status_message = problem
+        return response
+
+    def _publish_clock_now(self) -> None:
+        """/clock at the current boundary (a pause or a step ends between two /clock ticks)."""
+        self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(
+            self.hw.time_ns, NS_PER_S
+        )
+        self.clock_pub.publish(self._clock_msg)
+
+    def _simulation_control(self, executor) -> bool:
+        """At a period boundary: apply set-state, pause and resume requests; True while paused
+        (then nothing is published or stepped: sim time stands still)."""
+        t = self.hw.time_ns / NS_PER_S
+        if self._state_request is not None:
+            q, u = self._state_request
+            self._state_request = None
+            problem = self.hw.set_robot_state(q, u)
+            if problem:
+                self._answer('state', f'refused: {problem}')
+            else:
+                self._servo_queue.clear()
+                self.get_logger().info(f'~/set_robot_state: q {q}, u {u} at sim time {t:.3f} s')
+                self._answer('state', f'robot state set at sim time {t:.6f} s')
+        if self._pause_requested is True and not self._paused:
+            self._paused, self._paused_since = True, time.monotonic()
+            self.pauses += 1
+            self._publish_clock_now()
+            self.paused_pub.publish(Bool(data=True))
+            self.get_logger().info(f'~/pause: paused at sim time {t:.6f} s')
+            self._answer('pause', f'paused at sim time {t:.6f} s')
+        elif self._pause_requested is False and self._paused:
+            self._paused = False
+            now = time.monotonic()
+            self.paused_wall += now - self._paused_since
+            self._anchor = None  # realtime pacing starts from here
+            self._log_wall, self._log_sim_ns = now, self.hw.time_ns
+            self.paused_pub.publish(Bool(data=False))
+            self.get_logger().info(
+                f'~/resume: playing from sim time {t:.6f} s (paused '
+                f'{now - self._paused_since:.3f} s of wall time)'
+            )
+            self._answer('resume', f'playing from sim time {t:.6f} s')
+        self._pause_requested = None
+        if self._paused and not self._steps_left:
+            self._take_commands()
+            executor.spin_once(timeout_sec=_PAUSED_POLL)
+            return True
+        return False
+
+    def _stepped(self) -> None:
+        """After a period of a ~/step_simulation: the last one publishes /clock and answers."""
+        self._steps_left -= 1
+        self.stepped_periods += 1
+        if self._steps_left == 0:
+            self._publish_clock_now()
+            self._anchor = None
+            n = round((self.hw.time_ns - self._step_from_ns) / self.hw.period_ns)
+            text = (
+                f'stepped {n} periods: sim time {self._step_from_ns / NS_PER_S:.6f} -> '
+                f'{self.hw.time_ns / NS_PER_S:.6f} s; paused'
+            )
+            self.get_logger().info(f'~/step_simulation: {text}')
+            self._answer('step', text)
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -463,12 +624,19 @@ class SimNode(CountedPublishers, RobbitNode):
             return
         sim_ns = self.hw.time_ns
         recent = (sim_ns - self._log_sim_ns) / NS_PER_S / max(now - self._log_wall, 1e-9)
-        total = (sim_ns - self._sim_start_ns) / NS_PER_S / max(now - self._wall_start, 1e-9)
+        running = now - self._wall_start - self.paused_wall  # the time paused does not count
+        total = (sim_ns - self._sim_start_ns) / NS_PER_S / max(running, 1e-9)
         self.get_logger().info(
             f'{"final: " if final else ""}sim time {sim_ns / NS_PER_S:.3f} s, real-time factor '
             f'{recent:.2f} (last {now - self._log_wall:.1f} s), {total:.2f} overall, pacing '
             f'{self._values["pacing"]}, lockstep timeouts {self.lockstep_timeouts}, '
             f'off-period commands {self.off_period_commands}, bad commands {self.bad_commands}'
+            + (
+                f', paused {self.pauses} time(s) for {self.paused_wall:.1f} s, '
+                f'{self.stepped_periods} periods stepped'
+                if self.pauses
+                else ''
+            )
         )
         self._log_wall, self._log_sim_ns = now, sim_ns
 
@@ -488,6 +656,8 @@ class SimNode(CountedPublishers, RobbitNode):
                 self.get_logger().info(
                     f'~/reset: robot at rest at sim time {self.hw.time_ns / NS_PER_S:.3f} s'
                 )
+            if self._simulation_control(executor):
+                continue  # paused
             pacing = self._values['pacing']
             if (
                 pacing == 'lockstep'
@@ -509,6 +679,8 @@ class SimNode(CountedPublishers, RobbitNode):
             if self._reset_requested:
                 continue  # publish the rest state at the same boundary first
             self.hw.advance()
+            if self._steps_left:
+                self._stepped()
             self._log_rtf()
             if until_sim_time is not None and self.hw.time_ns >= until_sim_time * NS_PER_S:
                 return

@@ -1,0 +1,136 @@
+"""Simulation control of a whole running stack, as a user drives it: ~/pause for 5 s in a realtime
+run (issue 23: no trip, sim time frozen, the run goes on) and 1000 steps from paused in lockstep
+(exactly 1000 feedback periods, each answered), checked in the run summary and in the bag.
+
+The test's node lives in the root namespace: the stack refuses a domain that already has
+nodes in /robbit.
+"""
+
+import json
+import pathlib
+import subprocess
+
+import pytest
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from robbit_common.testing import TestNode, resolve_executable
+from robbit_msgs.srv import StepSimulation
+
+pytestmark = pytest.mark.ros
+
+
+class RootNode(TestNode):
+    """TestNode outside /robbit."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('sim_control_test', namespace='/', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+
+def start_stack(tmp_path, *args):
+    cmd = [
+        str(resolve_executable('robbit_bringup', 'stack')),
+        '--runs-dir', str(tmp_path), '--name', 'run',
+        '--summary-json', str(tmp_path / 'run.json'), *args,
+    ]  # fmt: skip
+    log = open(tmp_path / 'stack.log', 'w')  # noqa: SIM115 - the child keeps it
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True)
+
+
+def ns(msg) -> int:
+    return msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+
+
+@pytest.fixture
+def root_node():
+    node = RootNode()
+    yield node
+    node.close()
+
+
+def _finish(stack, tmp_path) -> dict:
+    try:
+        stack.wait(120)
+    finally:
+        if stack.poll() is None:
+            stack.kill()
+    output = pathlib.Path(tmp_path / 'stack.log').read_text()
+    assert stack.returncode == 0, output[-3000:]
+    return json.loads((tmp_path / 'run.json').read_text())
+
+
+@pytest.mark.slow
+def test_a_5_s_pause_of_a_realtime_run_trips_nothing_and_the_run_goes_on(tmp_path, root_node):
+    stack = start_stack(tmp_path, '--duration', '6')
+    clock = []
+    root_node.node.create_subscription(Clock, '/clock', clock.append, 100)
+    try:
+        root_node.spin_until(lambda: clock and ns(clock[-1]) > 2 * 10**9, 90, '2 s of sim time')
+        paused = root_node.call(Trigger, '/robbit/sim_node/pause')
+        assert paused.success, paused.message
+        at = round(float(paused.message.split()[-2]) * 1e9)
+        root_node.spin_for(5.0)
+        assert ns(clock[-1]) == at, 'sim time moved while paused'
+        resumed = root_node.call(Trigger, '/robbit/sim_node/resume')
+        assert resumed.success
+        summary = _finish(stack, tmp_path)
+    finally:
+        if stack.poll() is None:
+            stack.kill()
+    health = summary['health']
+    assert health['watchdog_trips'] == 0 and health['stale_encoder_trips'] == 0, health
+    assert health.get('wall_watchdog_trips', 0) == 0, health
+    assert summary['sim_time'] >= 6.0 and summary['hops'] >= 15  # the run went on
+    assert summary['wall_time'] >= 6.0 + 5.0
+    log = (tmp_path / 'run.logs' / 'sim_node.log').read_text()
+    assert 'paused 1 time(s) for 5.' in log
+
+
+@pytest.mark.slow
+def test_1000_steps_from_paused_in_lockstep_are_1000_answered_periods(tmp_path, root_node):
+    from rosbags.highlevel import AnyReader
+
+    stack = start_stack(tmp_path, '--duration', '4', '--pacing', 'lockstep')
+    clock = []
+    root_node.node.create_subscription(Clock, '/clock', clock.append, 100)
+    try:
+        root_node.spin_until(lambda: clock and ns(clock[-1]) > 10**9, 90, '1 s of sim time')
+        paused = root_node.call(Trigger, '/robbit/sim_node/pause')
+        at = round(float(paused.message.split()[-2]) * 1e9)
+        request = StepSimulation.Request(steps=1000)
+        done = root_node.call(StepSimulation, '/robbit/sim_node/step_simulation', request, 120)
+        assert done.success, done.status_message
+        root_node.spin_until(lambda: ns(clock[-1]) == at + 10**9, 10, '/clock after the steps')
+        root_node.spin_for(0.5)
+        assert ns(clock[-1]) == at + 10**9  # exactly 1000 periods of 1 ms, then still
+        assert root_node.call(Trigger, '/robbit/sim_node/resume').success
+        summary = _finish(stack, tmp_path)
+    finally:
+        if stack.poll() is None:
+            stack.kill()
+    assert summary['health']['watchdog_trips'] == 0
+    feedback, commands = [], set()
+    with AnyReader([tmp_path / 'run.mcap']) as reader:
+        for connection, _t, raw in reader.messages():
+            if connection.topic not in ('/robbit/hw/motor/feedback', '/robbit/hw/motor/command'):
+                continue
+            stamp = reader.deserialize(raw, connection.msgtype).header.stamp
+            t = stamp.sec * 1_000_000_000 + stamp.nanosec
+            if at <= t < at + 10**9:
+                if connection.topic.endswith('feedback'):
+                    feedback.append(t)
+                else:
+                    commands.add(t)
+    assert feedback == [at + k * 1_000_000 for k in range(1000)]  # each period once
+    assert commands == set(feedback)  # and each sample answered by motor_driver
+    assert (
+        'lockstep: no hw/motor/command' not in (tmp_path / 'run.logs' / 'sim_node.log').read_text()
+    )
