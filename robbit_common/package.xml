@@ -12,6 +12,7 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>  <!-- diagnostics: node counters on /diagnostics -->
   <exec_depend>robbit_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>  <!-- params.check_params_file -->
 

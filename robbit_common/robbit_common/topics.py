@@ -5,7 +5,9 @@ subscribes with before discovery), the launch file and the tests read this table
 topic means adding one row here (and the node that publishes it).  Names are relative to the
 ``/robbit`` namespace unless they start with '/'.  QoS in rosbag2's spelling
 (``reliable``/``best_effort``, ``volatile``/``transient_local``); ``rate`` is the nominal
-publication rate (docs/design.md §3-§4).
+publication rate (docs/design.md §3-§4). Every topic is recorded but ``/diagnostics`` (the
+nodes' counters, robbit_common.diagnostics): the stack's run summary keeps their final values,
+and the recorder's own last report could never be in its own bag.
 """
 
 from __future__ import annotations
@@ -22,9 +24,11 @@ class Topic(NamedTuple):
     durability: str  # volatile | transient_local
     rate: str  # nominal rate, for readers of the table
     view: bool = False  # taken by the live Foxglove view
+    recorded: bool = True  # in a run's bag (the recorder's default topics)
 
 
-# name, type, reliability, durability, view (taken by the live view), nominal rate
+# name, type, reliability, durability, view (taken by the live view) or norec (not recorded),
+# nominal rate
 _TABLE = """
 motor/torque_setpoint  robbit_msgs/msg/MotorCommand     reliable     volatile         -     on change + heartbeat
 motor/state            robbit_msgs/msg/MotorState       reliable     volatile         view  every feedback sample
@@ -39,10 +43,11 @@ hw/servo/command       robbit_msgs/msg/HwServoCommand   reliable     volatile   
 gait/metrics           robbit_msgs/msg/GaitMetrics      reliable     volatile         view  1 Hz (publish_period)
 mocap/pose             geometry_msgs/msg/PoseStamped    best_effort  volatile         view  250 Hz (rate)
 /clock                 rosgraph_msgs/msg/Clock          reliable     volatile         -     1 kHz, the sim is the clock
+/diagnostics           diagnostic_msgs/msg/DiagnosticArray reliable  volatile         norec 1 Hz per node (diagnostic_updater's QoS)
 """  # noqa: E501
 
 TOPICS = tuple(
-    Topic(name, type_, reliability, durability, ' '.join(rate), view == 'view')
+    Topic(name, type_, reliability, durability, ' '.join(rate), view == 'view', view != 'norec')
     for name, type_, reliability, durability, view, *rate in (
         line.split() for line in _TABLE.strip().splitlines()
     )
@@ -50,6 +55,6 @@ TOPICS = tuple(
 
 BY_NAME = {topic.name: topic for topic in TOPICS}
 # What a run records (the recorder's default `topics`, the stack's wait for its subscriptions).
-RECORDED_TOPICS = tuple(topic.name for topic in TOPICS)
+RECORDED_TOPICS = tuple(topic.name for topic in TOPICS if topic.recorded)
 # The live Foxglove view (robbit_analysis.view, `stack --view`): what it takes from the graph.
 VIEW_TOPICS = tuple(topic.name for topic in TOPICS if topic.view)
