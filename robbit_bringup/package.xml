@@ -13,6 +13,7 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>  <!-- the monitor reads the nodes' counters -->
   <exec_depend>robbit_msgs</exec_depend>
   <exec_depend>robbit_common</exec_depend>
   <exec_depend>robbit_bag</exec_depend>

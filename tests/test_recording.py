@@ -7,9 +7,12 @@ import re
 import pytest
 from test_stack import run_stack
 
+from robbit_common.topics import RECORDED_TOPICS
+
 pytestmark = pytest.mark.ros
 
 PUBLISHED = re.compile(r'\]: published: (.*)$', re.MULTILINE)
+RECORDED = {t if t.startswith('/') else f'/robbit/{t}' for t in RECORDED_TOPICS}
 
 
 def published_counts(log_dir):
@@ -20,6 +23,15 @@ def published_counts(log_dir):
             for item in line.split(', '):
                 topic, count = item.rsplit(' ', 1)
                 counts[topic] = counts.get(topic, 0) + int(count)
+    return counts
+
+
+def reported_counts(summary):
+    """Per-topic counts the nodes reported on /diagnostics (the run summary's `published`)."""
+    counts = {}
+    for node_counts in summary['published'].values():
+        for topic, count in node_counts.items():
+            counts[topic] = counts.get(topic, 0) + count
     return counts
 
 
@@ -50,8 +62,11 @@ def test_every_published_message_is_in_the_bag_and_reads_back_intact(tmp_path):
     out, summary, _ = run_stack(tmp_path, '--duration', '3', '--pacing', 'lockstep')
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     bag = tmp_path / 'run.mcap'
-    sent = published_counts(tmp_path / 'run.logs')
-    sent.pop('/parameter_events', None)  # rclpy's own, not a robbit topic; not recorded
+    logged = published_counts(tmp_path / 'run.logs')
+    sent = {topic: n for topic, n in logged.items() if topic in RECORDED}  # not /diagnostics...
+    # the nodes' final /diagnostics reports (the summary's figures) say what their logs say
+    reported = reported_counts(summary)
+    assert {topic: n for topic, n in reported.items() if topic in RECORDED} == sent
     assert {'/clock', '/robbit/sim/state', '/robbit/encoder', '/robbit/mocap/pose'} <= set(sent)
 
     with AnyReader([bag]) as reader:  # no typestore registration: types from the bag

@@ -130,7 +130,6 @@ class GaitMetricsNode(CountedPublishers, RobbitNode):
         self.state_sub = self.create_subscription(
             RobotState, 'sim/state', never_dispatched, sensor, callback_group=polled
         )
-        self.received = {'mocap/pose': 0, 'sim/state': 0, 'brake/events': 0}
         self.brake_sub = self.create_subscription(
             BrakeEvent,
             'brake/events',
@@ -139,6 +138,7 @@ class GaitMetricsNode(CountedPublishers, RobbitNode):
             callback_group=polled,
         )
         self.create_timer(period, self.publish_metrics)
+        self.start_diagnostics()  # its counters on /diagnostics (robbit_common.diagnostics)
         self.last = None
         self.get_logger().info(
             f'gait metrics over {window} s every {period} s, trajectory source {self.source}'
@@ -151,18 +151,18 @@ class GaitMetricsNode(CountedPublishers, RobbitNode):
         """Take every queued brake, sim/state and mocap/pose (oldest first) into the windows."""
         for msg in take_all(self.brake_sub):
             self.on_brake(msg)
-            self.received['brake/events'] += 1
+            self.count_received(self.brake_sub.topic_name)
         poses = list(take_all(self.pose_sub))
         if poses:
             self.on_poses(poses)
-            self.received['mocap/pose'] += len(poses)
+            self.count_received(self.pose_sub.topic_name, len(poses))
         sim, taken = self.sim, 0
         for msg in take_all(self.state_sub):
             t = _seconds(msg.header.stamp)
             sim.add_sample(t, msg.x, msg.y, msg.phi)
             sim.add_contact(t, msg.in_contact)
             taken += 1
-        self.received['sim/state'] += taken
+        self.count_received(self.state_sub.topic_name, taken)
 
     def on_poses(self, poses: list) -> None:
         """A batch of PoseStamped into the mocap window (planar map once for the batch)."""
@@ -232,13 +232,9 @@ def _spin(node, stopped) -> None:
     spin_polled(node, node.poll_period, node.poll, stopped, SERVICE_PERIOD)
 
 
-def _log_received(node) -> None:
-    received = ', '.join(f'{t} {n}' for t, n in node.received.items())
-    node.get_logger().info(f'received: {received}')
-
-
 def main(args=None) -> None:
-    robbit_params.run_node('gait_metrics', GaitMetricsNode, _spin, args, on_exit=_log_received)
+    # what it received is logged as it goes (CountedPublishers) and in its /diagnostics report
+    robbit_params.run_node('gait_metrics', GaitMetricsNode, _spin, args)
 
 
 if __name__ == '__main__':

@@ -33,6 +33,28 @@ CONTROL_NICE = -10  # the fallback without the right to SCHED_FIFO
 # trip); some thread of the FIFO processes ran that long without blocking. At normal priority
 # until here: 0 of 10.
 PRIORITY_AFTER = 1.0
+
+
+def cpu_placement(available=None) -> tuple[frozenset, frozenset] | None:
+    """(the control path's CPU, every other CPU) of the CPUs this process may use, or None on
+    a single CPU.
+
+    The 1 kHz chain (sim_node -> motor_driver -> brake_trigger and back) runs on one CPU, the
+    rest of the graph (recorder, mocap, gait metrics, the view, the stack) on the others. A
+    virtual host takes a vCPU away for tens of ms at a time (the hypervisor's steal): spread
+    over two CPUs, the chain lost one link while the others ran on, the sim's samples went
+    unanswered and the watchdogs tripped (63 trips at 10.7 % steal, issue 22); on one CPU
+    a descheduling freezes the whole chain at once, sim time included, and nothing trips (the
+    sim catches the time up, robbit_sim.realtime). The last CPU: CPU 0 takes most device
+    interrupts. Measured in docs/design.md ("Changes").
+    """
+    cpus = frozenset(os.sched_getaffinity(0) if available is None else available)
+    if len(cpus) < 2:
+        return None
+    control = max(cpus)
+    return frozenset((control,)), cpus - {control}
+
+
 SERIAL_ENCODER_TIMEOUT = 0.1  # [s] brake_trigger encoder_timeout over the serial EPOS2 link
 
 # Topics of the stack and what the recorder and the view take: the contract in robbit_common.

@@ -1,5 +1,6 @@
-"""The stack's own ROS node: sim time, graph discovery, the serial-link probes, the waits of the
-start-up phases and the figures of the run summary (robbit_bringup.stack runs it).
+"""The stack's own ROS node: sim time, graph discovery, the nodes' reports on /diagnostics, the
+serial-link probes, the waits of the start-up phases and the figures of the run summary
+(robbit_bringup.stack runs it).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ class Monitor:
     """The stack's own node: sim time, graph discovery, and the figures of the summary."""
 
     def __init__(self):
+        from diagnostic_msgs.msg import DiagnosticArray
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import (
@@ -25,6 +27,8 @@ class Monitor:
         )
         from rosgraph_msgs.msg import Clock
 
+        from robbit_common.diagnostics import TOPIC as DIAGNOSTICS
+        from robbit_common.diagnostics import parse_array
         from robbit_common.polled import PolledGroup, never_dispatched, take_all
         from robbit_common.qos import contract_qos
         from robbit_msgs.msg import BrakeEvent, RobotState
@@ -56,6 +60,17 @@ class Monitor:
         )
         self._state_sub = self.node.create_subscription(
             RobotState, 'sim/state', never_dispatched, latest, callback_group=polled
+        )
+        # Every node's counters, the latest report of each (its final one once it has gone):
+        # the health line and the run summary come from these, never from the logs.
+        self.reports: dict[str, dict] = {}
+        self._parse_array = parse_array
+        self._reports_sub = self.node.create_subscription(
+            DiagnosticArray,
+            DIAGNOSTICS,
+            never_dispatched,
+            contract_qos(DIAGNOSTICS, 500),  # reports queue while the stack stops the graph
+            callback_group=polled,
         )
         self._take_all = take_all
         events_qos = contract_qos('brake/events', 100)
@@ -124,9 +139,19 @@ class Monitor:
             self._on_clock(msg)
         for msg in self._take_all(self._state_sub):
             self._on_state(msg)
+        self.take_reports()
         # events, probes, service replies: a few dispatches (each builds a wait set)
         for _ in range(4):
             self.executor.spin_once(timeout_sec=0.0)
+
+    def take_reports(self) -> None:
+        """The /diagnostics reports that came since the last take (latest per node)."""
+        for msg in self._take_all(self._reports_sub):
+            self.reports.update(self._parse_array(msg))
+
+    def report(self, node: str) -> dict:
+        """The latest report of a node of the graph ({} before its first)."""
+        return self.reports.get(graph.qualify(node), {})
 
     def missing_endpoints(self, publishers, subscribers) -> list[str]:
         missing = []

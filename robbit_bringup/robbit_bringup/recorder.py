@@ -384,6 +384,24 @@ class Recorder(RobbitNode):
         )
         self.subscribe_expected()
         self.discover()
+        # what it wrote and lost, on /diagnostics (the stack's summary reads it, not the log)
+        from robbit_common.diagnostics import NodeDiagnostics
+
+        self.diagnostics = NodeDiagnostics(self)
+        self.diagnostics.add_values(self.counters)
+
+    def counters(self) -> dict:
+        """The recorder's report: messages received, written and lost, per topic."""
+        losses = self.losses()
+        values = {
+            'received': self.received,
+            'recorder lost': sum(losses.values()),
+            'write errors': self.write_errors,
+            'unstampable stamps': self.unstampable,
+        }
+        values.update({f'wrote {t}': n for t, n in sorted(self.bag.counts().items())})
+        values.update({f'lost {t}': n for t, n in losses.items()})
+        return values
 
     def _open_bag(self, values: dict) -> McapBagWriter:
         """The output file with its header and the ``robbit`` metadata record, flushed."""
@@ -938,6 +956,9 @@ def main(args=None) -> int:
                 )
             else:
                 node.get_logger().info('lost 0 messages (publisher sequence numbers complete)')
+            report = getattr(node, 'diagnostics', None)
+            if report is not None:
+                report.publish(wait=0.5, final=True)  # the final counts, for the stack
             node.destroy_node()
         rclpy.try_shutdown()
     return status

@@ -28,7 +28,7 @@ import time
 from ament_index_python.packages import get_package_share_directory
 
 from robbit_bringup import graph
-from robbit_bringup.health import format_health, run_health
+from robbit_bringup.health import NodeHealth, cpu_times, format_health, run_health, steal_percent
 from robbit_bringup.monitor import (
     Monitor,
     format_summary,
@@ -41,6 +41,7 @@ from robbit_bringup.monitor import (
 from robbit_bringup.supervisor import (
     Child,
     StackError,
+    place,
     report_exits,
     resolve_executable,
     stop_in_order,
@@ -299,10 +300,35 @@ def _raise_control_path(children, elapsed: float) -> None:
         print(f'stack: {names} now at {scheduling} (t = {elapsed:.1f} s)', flush=True)
 
 
+def _place_graph(children) -> None:
+    """The control path on one CPU, the rest of the graph (and the stack) on the others
+    (graph.cpu_placement: a vCPU's descheduling then stops the whole chain at once)."""
+    placement = graph.cpu_placement()
+    if placement is None:
+        return
+    control, rest = placement
+    on_path = [c.name for c in children if c.name in graph.CONTROL_PATH and c.place(control)]
+    others = [c.name for c in children if c.name not in graph.CONTROL_PATH and c.place(rest)]
+    placed_self = place(os.getpid(), rest)
+    if on_path:
+        print(
+            f'stack: {", ".join(on_path)} on CPU {_cpus(control)}; '
+            + ', '.join(others + (['the stack'] if placed_self else []))
+            + f' on CPU {_cpus(rest)}',
+            flush=True,
+        )
+
+
+def _cpus(cpus) -> str:
+    return ','.join(str(c) for c in sorted(cpus))
+
+
 def _run_for(duration, monitor, children, stop_requested, died):
     """Spin until `duration` s of sim time, a stop or a dead child; the summary (None if the
-    clock never moved) and the sim time the run started at."""
+    clock never moved) and the sim time the run started at. The summary's ``host_steal`` is the
+    hypervisor's steal over the run (/proc/stat), beside every realtime figure."""
     wall_start, sim_start = None, None
+    cpu_start = None
     next_report = 5.0
     raised = False
     next_graph_check = time.monotonic() + GRAPH_CHECK_PERIOD
@@ -328,8 +354,10 @@ def _run_for(duration, monitor, children, stop_requested, died):
             continue
         if sim_start is None:
             wall_start, sim_start = time.monotonic(), monitor.sim_time
+            cpu_start = cpu_times()
         elapsed = monitor.sim_time - sim_start
         if not raised and elapsed >= graph.PRIORITY_AFTER:
+            _place_graph(children)
             _raise_control_path(children, elapsed)
             raised = True
         if elapsed >= next_report:
@@ -342,16 +370,26 @@ def _run_for(duration, monitor, children, stop_requested, died):
             break
     if sim_start is None:
         return None, None
-    return summarize(
-        monitor, monitor.sim_time - sim_start, time.monotonic() - wall_start
-    ), sim_start
+    summary = summarize(monitor, monitor.sim_time - sim_start, time.monotonic() - wall_start)
+    summary['host_steal'] = steal_percent(cpu_start, cpu_times())
+    return summary, sim_start
 
 
-def _print_summary(args, summary, children, bag, log_dir) -> None:
-    summary.update({'bag': str(bag) if bag else None, 'logs': str(log_dir)})
-    summary['health'] = run_health({c.name: c.health for c in children}, graph.NAMESPACE)
+def _collect_health(summary, children, monitor) -> None:
+    """The health figures from every node's last /diagnostics report (the final one each
+    sent as it went), never from the logs: a run whose logs were lost says the same."""
+    monitor.take_reports()
+    reports = {c.name: monitor.report(c.name) for c in children}
+    nodes = {name: NodeHealth.from_values(values) for name, values in reports.items()}
+    summary['health'] = run_health(nodes, graph.NAMESPACE, summary.get('host_steal'))
     # what each node said it published: a bag can be checked against it (fault suite)
-    summary['published'] = {c.name: c.health.published for c in children}
+    summary['published'] = {name: health.published for name, health in nodes.items()}
+    summary['received'] = {name: health.received for name, health in nodes.items()}
+    summary['reports'] = reports  # every node's last /diagnostics report, as it sent it
+
+
+def _print_summary(args, summary, bag, log_dir) -> None:
+    summary.update({'bag': str(bag) if bag else None, 'logs': str(log_dir)})
     if GRAPH_FAULT:
         summary['fault'] = GRAPH_FAULT[-1]
     print(format_summary(summary))
@@ -395,6 +433,8 @@ def run(args) -> int:
         summary, sim_start = _run_for(args.duration, monitor, children, stop_requested, died)
     finally:
         codes = stop_in_order(children, died)
+        if summary is not None:
+            _collect_health(summary, children, monitor)
         monitor.close()
         if domain_lock is not None:
             domain_lock.close()
@@ -402,7 +442,7 @@ def run(args) -> int:
             _discard_unstarted_bag(bag)
     failed = report_exits(children, died, codes, log_dir)
     if summary is not None:
-        _print_summary(args, summary, children, bag, log_dir)
+        _print_summary(args, summary, bag, log_dir)
     if GRAPH_FAULT:
         print(f'stack: stopped early: {GRAPH_FAULT[-1]}')
     return 1 if (died or failed or summary is None or GRAPH_FAULT) else 0

@@ -15,7 +15,6 @@ import time
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
 from robbit_bringup import graph
-from robbit_bringup.health import NodeHealth
 
 STOP_TIMEOUT = 10.0  # s of wall time a child gets to exit after SIGINT before SIGKILL
 ECHO_PROBLEMS = 5  # warning/error lines of a child echoed to our stdout (all are in its log)
@@ -94,6 +93,17 @@ def _raise_priority(pid: int, name: str) -> str:
     return got
 
 
+def place(pid: int, cpus) -> bool:
+    """Every thread of process ``pid`` onto ``cpus`` (sched_setaffinity; threads it starts
+    later inherit it); False when the kernel refused (the process keeps its CPUs)."""
+    try:
+        for tid in _threads(pid):
+            _each_thread(os.sched_setaffinity, tid, cpus)
+    except OSError:
+        return False
+    return True
+
+
 class Child:
     """One node process; its output goes to a log file, warnings and errors to our stdout."""
 
@@ -120,7 +130,7 @@ class Child:
         self.scheduling = ''
         self.stepping_done = threading.Event()  # the sim logged its final line
         self.problems = 0  # warning/error/fatal lines seen in the output
-        self.health = NodeHealth()  # counts and trips its log reports
+        self.log_error = ''  # why the log could not be written (the output is still read)
         self._thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
         self._thread.start()
         print(f'stack: started {spec.name} (pid {self.proc.pid})', flush=True)
@@ -131,22 +141,64 @@ class Child:
             self.scheduling = _raise_priority(self.proc.pid, self.name) or 'normal'
         return self.scheduling
 
+    def lower_priority(self) -> None:
+        """Back to normal scheduling before the child is stopped: a process going away (DDS
+        tearing its participant down) may run for a few hundred ms without blocking, and at
+        SCHED_FIFO on the control path's CPU it held the other drivers off for 300 ms."""
+        if self.scheduling.startswith('SCHED_FIFO') and self.running():
+            for tid in _threads(self.proc.pid):
+                with contextlib.suppress(OSError):
+                    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            self.scheduling = 'normal (stopping)'
+
+    def place(self, cpus) -> bool:
+        """Every thread of the child onto ``cpus`` (graph.cpu_placement)."""
+        return self.running() and place(self.proc.pid, cpus)
+
     def _pump(self, echo: bool):
-        with open(self.log_path, 'wb') as log:
-            for line in self.proc.stdout:
-                log.write(line)
-                log.flush()
-                text = line.decode(errors='replace').rstrip()
-                self.health.feed(text)
-                if ': final: sim time' in text:
-                    self.stepping_done.set()
-                problem = '[WARN]' in text or '[ERROR]' in text or '[FATAL]' in text
-                if problem:
-                    self.problems += 1
-                if echo or (problem and self.problems <= ECHO_PROBLEMS) or '[FATAL]' in text:
-                    print(f'[{self.spec.name}] {text}', flush=True)
-                elif problem and self.problems == ECHO_PROBLEMS + 1:
-                    print(f'[{self.spec.name}] (further warnings and errors: {self.log_path})')
+        """Copy the child's output to its log, echo its problems; read to the end whatever
+        happens to the log (a full disk, a read-only runs dir): a child whose pipe is no longer
+        read blocks on its next line. The run's figures do not depend on the log (they come
+        from the nodes' /diagnostics reports)."""
+        log = self._open_log()
+        for line in self.proc.stdout:
+            if log is not None:
+                try:
+                    log.write(line)
+                    log.flush()
+                except OSError as error:
+                    log = self._log_failed(log, error)
+            text = line.decode(errors='replace').rstrip()
+            if ': final: sim time' in text:
+                self.stepping_done.set()
+            problem = '[WARN]' in text or '[ERROR]' in text or '[FATAL]' in text
+            if problem:
+                self.problems += 1
+            if echo or (problem and self.problems <= ECHO_PROBLEMS) or '[FATAL]' in text:
+                print(f'[{self.spec.name}] {text}', flush=True)
+            elif problem and self.problems == ECHO_PROBLEMS + 1:
+                print(f'[{self.spec.name}] (further warnings and errors: {self.log_path})')
+        if log is not None:
+            with contextlib.suppress(OSError):
+                log.close()
+
+    def _open_log(self):
+        try:
+            return open(self.log_path, 'wb')
+        except OSError as error:
+            return self._log_failed(None, error)
+
+    def _log_failed(self, log, error: OSError) -> None:
+        """One line saying the log is lost from here on (and why); the run goes on."""
+        self.log_error = f'{self.log_path}: {error.strerror or error}'
+        print(
+            f'stack: cannot write the log of {self.name} ({self.log_error}); its output is '
+            'no longer logged, the run goes on',
+            flush=True,
+        )
+        if log is not None:
+            with contextlib.suppress(OSError):
+                log.close()
 
     @property
     def name(self) -> str:
@@ -189,6 +241,8 @@ def stop_in_order(children: list[Child], died: list[tuple[str, int]]) -> dict[st
     # drivers' answers until then), then the graph's nodes all together: one after the other,
     # the last would sit on the stopped clock and its wall-time watchdog would trip.
     was_running = {child.name: child.running() for child in order}
+    for child in order:
+        child.lower_priority()
     for child in order:
         if child.name == 'sim_node' and child.running():
             child.interrupt()

@@ -1,16 +1,21 @@
-"""Count what a node publishes and receives, per topic, and say it when the node goes.
+"""Count what a node publishes and receives, per topic, report it on /diagnostics and say it
+when the node goes.
 
-The recorder logs what it wrote per topic; every node of the stack logs what it sent
-(`published: /robbit/encoder 10021, ...`) and what its subscriptions delivered (`received:
-/robbit/hw/motor/feedback 10030, ...`), so a bag can be checked against its publishers
-(tests/test_recording.py) and the stack can say how many samples reached each node (its run
-summary). A mixin for rclpy nodes: `class SimNode(CountedPublishers, Node)`. A node that takes
-messages itself (robbit_common.polled) counts them with `count_received`.
+Every node of the stack counts what it sent and what its subscriptions delivered, reports the
+counts with its other counters on /diagnostics (`start_diagnostics`, robbit_common.diagnostics:
+`published /robbit/encoder: 10021`, `received /robbit/hw/motor/feedback: 10030`, every second
+and once more as it goes), and logs them when it goes (`published: /robbit/encoder 10021,
+...`), so a bag can be checked against its publishers (tests/test_recording.py) and the stack
+can say how many samples reached each node (its run summary, from the reports, not the logs).
+A mixin for rclpy nodes: `class SimNode(CountedPublishers, Node)`. A node that takes messages
+itself (robbit_common.polled) counts them with `count_received`.
 """
 
 from __future__ import annotations
 
 from collections import Counter
+
+FINAL_REPORT_WAIT = 0.5  # [s, wall] the most a node waits for its last report to be acknowledged
 
 
 class CountedPublishers:
@@ -58,7 +63,30 @@ class CountedPublishers:
         counts = getattr(self, 'published_counts', Counter())
         return 'published: ' + ', '.join(f'{t} {n}' for t, n in sorted(counts.items()))
 
+    def counters(self) -> dict[str, int]:
+        """{'published <topic>': n, 'received <topic>': n} for the node's diagnostics."""
+        out = {
+            f'published {t}': n for t, n in sorted(getattr(self, 'published_counts', {}).items())
+        }
+        for topic, n in sorted(getattr(self, 'received_counts', {}).items()):
+            out[f'received {topic}'] = n
+        return out
+
+    def start_diagnostics(self, period: float = 1.0):
+        """The node's /diagnostics report (robbit_common.diagnostics.NodeDiagnostics) with its
+        counters in it; the node adds its own values to the returned object. Its final report
+        goes out in destroy_node."""
+        from robbit_common.diagnostics import NodeDiagnostics
+
+        self.diagnostics = NodeDiagnostics(self, period=period)
+        self.diagnostics.add_values(self.counters)
+        return self.diagnostics
+
     def destroy_node(self):
+        diagnostics = getattr(self, 'diagnostics', None)
+        if diagnostics is not None:
+            # the last counters, acknowledged by the readers (the stack's monitor) before we go
+            diagnostics.publish(wait=FINAL_REPORT_WAIT, final=True)
         self.get_logger().info(self.published_summary())
         self.get_logger().info(self.received_summary())
         return super().destroy_node()

@@ -35,11 +35,13 @@ from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
 from robbit_common import robot
+from robbit_common.diagnostics import OK, WARN
 from robbit_common.heartbeat import ChangeOrHeartbeat
 from robbit_common.params import RobbitNode, check_choices, declare, pending
 from robbit_common.polled import SAMPLE_READER_QOS
 from robbit_common.published import CountedPublishers
 from robbit_common.qos import contract_qos
+from robbit_common.sched_gap import GapWatch
 from robbit_control.brake_logic import BrakeLogic
 from robbit_control.driver_main import run_driver, safe_steps, stamp_after
 from robbit_control.links import (
@@ -138,6 +140,14 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             Bool, 'sim/paused', self._on_sim_paused, contract_qos('sim/paused', 1)
         )
         self.add_post_set_parameters_callback(self._apply_parameters)
+        # counters on /diagnostics: the stack's health line reads them (not the log)
+        self.stale_trips = 0
+        self.brakes = 0
+        self.gaps = GapWatch().start()
+        report = self.start_diagnostics()
+        report.add_values(self._report_values)
+        report.add_values(self.gaps.values)
+        report.set_status(self._report_status)
         p = self.logic.cycle.params
         self.get_logger().info(
             f'{value("trigger").value} trigger, T {float(p.torque):g} N*m (flywheel), impulse '
@@ -448,6 +458,8 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
         self.torque_pub.publish(msg)
 
     def _on_encoder(self, msg: EncoderState) -> None:
+        if not self.gaps.armed:
+            self.gaps.arm()  # the run's scheduling gaps, from its first sample
         stamp = msg.header.stamp
         t = _stamp_seconds(stamp)
         now = self._now()
@@ -480,6 +492,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             event.torque = float(self.logic.cycle.torque[0])
             event.stance_time = float(out.stance_time[0])
             self.event_pub.publish(event)
+            self.brakes += 1
             self.get_logger().info(
                 f'brake {event.hop}: omega_rel {event.relative_speed:.2f} rad/s, dzeta '
                 f'{event.impulse:.4f} N*m*s, stance {event.stance_time:.3f} s',
@@ -515,9 +528,23 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
             stale_brake,
         )
 
+    def _report_values(self) -> dict:
+        return {
+            'trips stale_encoder': self.stale_trips,
+            'brakes': self.brakes,
+            'missed locks': self._missed_seen,
+            'enabled': 'yes' if self.logic.enabled else 'no',
+        }
+
+    def _report_status(self):
+        if self.logic.stale:
+            return WARN, 'encoder stale: torque 0 until samples are back'
+        return OK, 'running' if self.logic.enabled else 'disabled'
+
     def _go_stale(self, step, why: str, stale_brake: str) -> None:
         stamp = self.get_clock().now().to_msg()
         if step.newly_stale:
+            self.stale_trips += 1
             self.get_logger().error(f'encoder stale: {why}; torque 0, brake {stale_brake}')
         if step.brake is not None:
             self._set_brake(step.brake, stamp)
@@ -550,6 +577,7 @@ class BrakeTrigger(CountedPublishers, RobbitNode):
 
     def stop(self) -> None:
         """Torque 0 and brake released before the node goes (each step on its own)."""
+        self.gaps.disarm()  # going: waits for acknowledgements are not scheduling gaps
         stamp = stamp_after(self.get_clock().now().to_msg(), self._setpoint.header.stamp)
         safe_steps(
             self,

@@ -21,11 +21,13 @@ from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import Bool
 
+from robbit_common.diagnostics import ERROR, OK, WARN
 from robbit_common.heartbeat import ChangeOrHeartbeat
 from robbit_common.params import RobbitNode, check_choices, declare, pending
 from robbit_common.published import CountedPublishers
 from robbit_common.qos import contract_qos
 from robbit_common.robot import COUNTS_PER_REVOLUTION, GEAR_RATIO, TORQUE_CONSTANT
+from robbit_common.sched_gap import GapWatch
 from robbit_control.driver_main import run_driver, safe_steps
 from robbit_control.links import unused_parameters
 from robbit_control.motor import (
@@ -95,6 +97,14 @@ class MotorDriver(CountedPublishers, RobbitNode):
             Bool, 'sim/paused', self._on_sim_paused, contract_qos('sim/paused', 1)
         )
         self.add_post_set_parameters_callback(self._apply_parameters)
+        # counters on /diagnostics: the stack's health line reads them (not the log)
+        self.trips = {'watchdog': 0, 'wall_watchdog': 0}
+        self.gaps = GapWatch().start()
+        report = self.start_diagnostics()
+        report.add_values(lambda: {f'trips {kind}': n for kind, n in self.trips.items()})
+        report.add_values(self.gaps.values)
+        report.add_values(lambda: {'transport cycle rate [Hz]': self.transport.cycle_rate})
+        report.set_status(self._report_status)
         self.get_logger().info(
             f'transport {self.get_parameter("transport").value}, gear {self._model().gear_ratio}, '
             f'k_T {self._model().torque_constant} N*m/A, limits '
@@ -272,6 +282,8 @@ class MotorDriver(CountedPublishers, RobbitNode):
             self.get_logger().info('watchdog recovered: setpoints are back')
 
     def _on_feedback(self, sample: MotorFeedback) -> None:
+        if not self.gaps.armed:
+            self.gaps.arm()  # the run's scheduling gaps, from its first sample
         model = self.controller.model
         encoder = self._encoder
         if sample.stamp is not None:
@@ -293,6 +305,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         now = self._now()
         command = self.controller.on_tick(now)
         if command is not None:
+            self.trips['watchdog'] += 1
             # the reason first: whoever sees the zero current can already read why
             self.get_logger().error(command.error)
             self._command_due.offer(command.current_ma, now)
@@ -328,6 +341,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
             return  # the sim-time watchdog saw the setpoints stop: zero already, said already
         self._tripped_clock = clock
         stopped = 'the sim clock' if clock_stopped else 'the torque setpoints'
+        self.trips['wall_watchdog'] += 1
         command = self.controller.trip(
             f'wall-time watchdog: {stopped} stopped ({watch.timeout:g} s of wall time without a '
             f'new setpoint, sim time {clock:.3f} s): zero current'
@@ -335,6 +349,16 @@ class MotorDriver(CountedPublishers, RobbitNode):
         self.get_logger().error(command.error)
         self._command_due.offer(command.current_ma, clock)
         self.transport.send(command.current_ma)
+
+    def _report_status(self):
+        fault = '; '.join(
+            f for f in (self.controller.fault, self._device_fault, self.transport.fault) if f
+        )
+        if fault:
+            return ERROR, fault
+        if self.controller.watchdog_tripped:
+            return WARN, 'watchdog tripped: zero current until setpoints are back'
+        return OK, 'running'
 
     def _publish_state(self) -> None:
         controller = self.controller
@@ -357,6 +381,7 @@ class MotorDriver(CountedPublishers, RobbitNode):
         Each step on its own: when the ROS context is already gone the topic transport cannot
         publish any more, but a serial transport must still write 0 mA to the drive.
         """
+        self.gaps.disarm()  # going: waits for acknowledgements are not scheduling gaps
         safe_steps(self, self.controller.stop, self.transport.close)
         self.get_logger().info('zero current commanded on shutdown')
 

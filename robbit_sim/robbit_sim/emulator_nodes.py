@@ -24,12 +24,14 @@ import rclpy
 from robbit_common import params as robbit_params
 from robbit_common.params import RobbitNode
 from robbit_common.polled import PolledGroup, never_dispatched, take_all
+from robbit_common.published import CountedPublishers
 from robbit_common.qos import contract_qos
+from robbit_common.sched_gap import GapWatch
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand
 from robbit_sim.emulators import arduino_emulator, epos2_emulator
 
 
-class _EmulatorNode(RobbitNode):
+class _EmulatorNode(CountedPublishers, RobbitNode):
     def __init__(self, name: str):
         super().__init__(name)
         self.declare_parameter(
@@ -42,9 +44,13 @@ class _EmulatorNode(RobbitNode):
             ),
         )
         self.link_path = self.get_parameter('link_path').value or None
+        self.gaps = GapWatch().start()  # on the control path: its scheduling gaps, reported
 
     def _started(self, device: str, port: str):
         self.get_logger().info(f'{device} emulator serving {port}')
+        report = self.start_diagnostics()  # its counters on /diagnostics
+        report.add_values(self.gaps.values)
+        return report
 
 
 class Epos2EmulatorNode(_EmulatorNode):
@@ -97,13 +103,32 @@ class Epos2EmulatorNode(_EmulatorNode):
             processing_delay=self.get_parameter('processing_delay').value,
             baud=self.get_parameter('baud').value or None,
         )
-        self._started('EPOS2', self.emulator.start())
+        report = self._started('EPOS2', self.emulator.start())
+        report.add_values(self._link_values)
+
+    def _link_values(self) -> dict:
+        with self.emulator.server.lock:
+            stats = self.emulator.core.stats
+            return {
+                'frames ok': stats.frames_ok,
+                'rx crc errors': stats.rx_crc_errors,
+                'host nacks': stats.host_nacks,
+                'frame timeouts': stats.frame_timeouts,
+                'answer timeouts': stats.answer_timeouts,
+                'resyncs': stats.resyncs,
+            }
 
     def _read_feedback(self):  # emulator thread: the newest sample, taken now
         with self._lock:
+            taken = 0
             for msg in take_all(self._feedback_sub):
                 self._feedback = (msg.position_counts, msg.velocity_rpm, msg.current_ma)
                 self._stamp = msg.header.stamp
+                taken += 1
+            if taken:
+                self.count_received(self._feedback_sub.topic_name, taken)
+                if not self.gaps.armed:
+                    self.gaps.arm()  # the run's scheduling gaps, from the sim's first sample
             return self._feedback
 
     def _on_current(self, current_ma: int):  # emulator thread
@@ -117,6 +142,7 @@ class Epos2EmulatorNode(_EmulatorNode):
         self._command_pub.publish(msg)
 
     def destroy_node(self):
+        self.gaps.disarm()
         self.emulator.stop()
         return super().destroy_node()
 
@@ -133,6 +159,7 @@ class ServoEmulatorNode(_EmulatorNode):
             on_pulse=self._on_pulse, link=self.link_path
         )
         self._started('Arduino servo', self.emulator.start())
+        self.gaps.arm()
 
     def _on_pulse(self, pulse_us: int):  # emulator thread
         msg = HwServoCommand()
@@ -141,6 +168,7 @@ class ServoEmulatorNode(_EmulatorNode):
         self._pub.publish(msg)
 
     def destroy_node(self):
+        self.gaps.disarm()
         self.emulator.stop()
         return super().destroy_node()
 

@@ -75,6 +75,8 @@ class MocapNode(CountedPublishers, RobbitNode):
         self.add_post_set_parameters_callback(self._apply)
         self.pose_pub = self.create_publisher(PoseStamped, 'mocap/pose', qos_profile_sensor_data)
         self.published = 0
+        report = self.start_diagnostics()  # its counters on /diagnostics
+        report.add_values(lambda: {'poses': self.published})
         if v['backend'] == 'sim':
             self.model = SimulatedMocap(
                 v['rate'],
