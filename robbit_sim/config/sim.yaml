@@ -4,8 +4,10 @@
 # Physics (paper Table I) and device values tagged [U] in docs/hardware.md are unverified.
 /**/sim_node:
   ros__parameters:
-    pacing: 'realtime'                    # (realtime | max | lockstep)
+    pacing: 'realtime'                    # (realtime | max | lockstep) read-only
     realtime_factor: 1.0                  # [1] [0.01, 100]
+    realtime_catchup: 1.25                # [1] [1, 4] after a stall, at most this x the clock
+    realtime_max_lag: 0.1                 # [s] [0, 10] further behind: a counted slip
     lockstep_timeout: 1.0                 # [s] [0.001, 600]
     lockstep_command_delay: 4             # [periods] [0, 100]
     lockstep_resend_period: 0.05          # [s] [0.001, 10]

@@ -19,9 +19,12 @@ hw/servo/command: HwServoCommand.pulse_us; both reliable). A current beyond the 
 clamped, a pulse outside [servo.pulse_min_us, servo.pulse_max_us] is ignored; both with a
 throttled warning.
 
-Pacing (parameter `pacing`, changeable at run time):
-- realtime: sim time runs at `realtime_factor` times the wall clock (re-anchored when the node
-  falls more than 0.1 s behind, so it never races to catch up);
+Pacing (parameter `pacing`, read-only: the stack sets the graph up for it at start-up, the
+drivers' heartbeats and watchdogs, the control path's priority):
+- realtime: sim time runs at `realtime_factor` times the wall clock; a stall of the node is
+  caught up at most `realtime_catchup` times faster than the clock, or, beyond
+  `realtime_max_lag`, given up and counted as a slip (robbit_sim.realtime), never stepped
+  through in a burst the controllers cannot follow;
 - max: no sleeping;
 - lockstep: after publishing period k's feedback (stamp t_k), the node waits until a
   hw/motor/command whose header.stamp is exactly t_k arrives, then steps to t_{k+1}; commands
@@ -39,6 +42,7 @@ no ROS API; only `SimNode` translates messages and parameters to calls on it.
 
 from __future__ import annotations
 
+import os
 import time
 
 from rcl_interfaces.msg import SetParametersResult
@@ -52,15 +56,18 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from robbit_common import params as robbit_params
+from robbit_common.diagnostics import OK, WARN
 from robbit_common.params import STARTUP_ERRORS, RobbitNode, declare_all, startup_failed
 from robbit_common.polled import MessageWait, PolledGroup
 from robbit_common.published import CountedPublishers
 from robbit_common.qos import contract_qos
+from robbit_common.sched_gap import GapWatch
 from robbit_common.stop_flag import StopFlag, stop_on_signals
 from robbit_msgs.msg import HwMotorCommand, HwMotorFeedback, HwServoCommand, RobotState
 from robbit_msgs.srv import SetRobotState, StepSimulation
 
 from .hardware import NS_PER_S, PeriodState, SimulatedHardware, build_hardware  # noqa: F401
+from .realtime import RealtimePacer
 from .sim_params import (
     SIM_SPECS,
     check_sim_values,
@@ -152,7 +159,12 @@ class SimNode(CountedPublishers, RobbitNode):
         self._sim_start_ns = 0
         self._log_wall = None
         self._log_sim_ns = 0
-        self._anchor = None  # (wall, sim ns) of realtime pacing
+        self.pacer = RealtimePacer(
+            self.hw.period_ns,
+            self._values['realtime_factor'],
+            self._values['realtime_catchup'],
+            self._values['realtime_max_lag'],
+        )
         self._next_service_poll = 0.0
         self._feedback_msg = HwMotorFeedback()
         # wall time (system clock, as rmw's receive stamps) each feedback sample went out
@@ -160,6 +172,13 @@ class SimNode(CountedPublishers, RobbitNode):
         self._sent_wall = [0] * (_SENT_MASK + 1)
         self.servo_latencies: list[float] = []  # [ms]
         self._state_msg = RobotState()
+        self.stepping = False  # the loop is stepping (False again once it has stopped)
+        # Its counters on /diagnostics, for the stack's health line (robbit_common.diagnostics)
+        self.gaps = GapWatch().start()
+        report = self.start_diagnostics()
+        report.add_values(self._report_values)
+        report.add_values(self.gaps.values)
+        report.set_status(self._report_status)
         self.get_logger().info(
             f'sim_node: pacing {self._values["pacing"]}'
             f' (factor {self._values["realtime_factor"]:g}), control period '
@@ -188,8 +207,12 @@ class SimNode(CountedPublishers, RobbitNode):
         for p in parameters:
             if p.name in self._spec_names:
                 self._values[p.name] = p.value
-                if p.name in ('pacing', 'realtime_factor'):
-                    self._anchor = None
+        if hasattr(self, 'pacer'):  # not while the parameters are being declared
+            self.pacer.configure(
+                self._values['realtime_factor'],
+                self._values['realtime_catchup'],
+                self._values['realtime_max_lag'],
+            )
 
     # -- callbacks --------------------------------------------------------------------------
 
@@ -378,7 +401,7 @@ class SimNode(CountedPublishers, RobbitNode):
             self._paused = False
             now = time.monotonic()
             self.paused_wall += now - self._paused_since
-            self._anchor = None  # realtime pacing starts from here
+            self.pacer.reset()  # realtime pacing starts from here
             self._log_wall, self._log_sim_ns = now, self.hw.time_ns
             self.paused_pub.publish(Bool(data=False))
             self.get_logger().info(
@@ -399,7 +422,7 @@ class SimNode(CountedPublishers, RobbitNode):
         self.stepped_periods += 1
         if self._steps_left == 0:
             self._publish_clock_now()
-            self._anchor = None
+            self.pacer.reset()
             n = round((self.hw.time_ns - self._step_from_ns) / self.hw.period_ns)
             text = (
                 f'stepped {n} periods: sim time {self._step_from_ns / NS_PER_S:.6f} -> '
@@ -548,20 +571,34 @@ class SimNode(CountedPublishers, RobbitNode):
                 return
 
     def _wait_realtime(self, executor) -> None:
-        factor = self._values['realtime_factor']
-        t_ns = self.hw.time_ns
-        now = time.monotonic()
-        if self._anchor is None or now - self._target_wall(t_ns, factor) > 0.1:
-            self._anchor = (now, t_ns)  # start, a factor change, or too far behind
-        target = self._target_wall(t_ns + self.hw.period_ns, factor)
+        # when the next boundary is due: on the clock, or catching up at a bounded rate after
+        # a stall of this process (robbit_sim.realtime; a burst would trip the controllers)
+        slips = self.pacer.slips
+        target = self.pacer.next_wake(self.hw.time_ns, time.monotonic())
+        if self.pacer.slips != slips:
+            self._warn_slip()
         self._poll(executor)
         remaining = target - time.monotonic()
-        if remaining > 0.0 and self._anchor is not None:
+        if remaining > 0.0:
             # Commands apply at the period boundary whenever they arrive in it: sleep, then
             # take them. (A wait in the executor here, once per period, cost more CPU than
-            # the whole physics of the period.)
+            # the whole physics of the period.) Sleeping also lets the drivers, at the same
+            # real-time priority on the same CPU (graph.CONTROL_CPU), run.
             time.sleep(remaining)
             self._take_commands()
+        else:
+            # no time to sleep (catching up, or the host cannot keep the factor): still let
+            # the processes of the same real-time priority on this CPU run before going on
+            os.sched_yield()
+
+    def _warn_slip(self) -> None:
+        pacer = self.pacer
+        self.get_logger().warning(
+            f'realtime: more than {pacer.max_lag:g} s behind the clock at sim time '
+            f'{self.hw.time_ns / NS_PER_S:.3f} s (the host did not run the sim): '
+            f'{pacer.slipped * 1e3:.0f} ms given up in {pacer.slips} slip(s) so far',
+            throttle_duration_sec=5.0,
+        )
 
     def _take_commands(self) -> None:
         for sub in (self.motor_sub, self.servo_sub):
@@ -583,19 +620,56 @@ class SimNode(CountedPublishers, RobbitNode):
         if rest == 0 and received and self._sent_index[slot] == k:
             self.servo_latencies.append((received - self._sent_wall[slot]) * 1e-6)
 
-    def latency_summary(self) -> str:
-        """'servo command latency ...: p50 x ms, p99 y ms ...' or '' before any brake."""
+    def _latency_percentiles(self):
+        """(p50, p99, max, count) of the servo command latency [ms], None before any."""
         values = sorted(self.servo_latencies)
         if not values:
-            return ''
+            return None
 
         def pct(q):
             return values[min(len(values) - 1, round(q * (len(values) - 1)))]
 
+        return pct(0.5), pct(0.99), values[-1], len(values)
+
+    def _report_values(self) -> dict:
+        """What the sim counts, for its /diagnostics report."""
+        pacer = self.pacer
+        values = {
+            'sim time [s]': self.hw.time_ns / NS_PER_S,
+            'pacing': self._values['pacing'],
+            'stepping': 'yes' if self.stepping else 'no',
+            'slips': pacer.slips,
+            'slipped [ms]': round(pacer.slipped * 1e3, 3),
+            'largest lag [ms]': round(max(pacer.largest_lag, 0.0) * 1e3, 3),
+            'lockstep timeouts': self.lockstep_timeouts,
+            'off-period commands': self.off_period_commands,
+            'bad commands': self.bad_commands,
+        }
+        latency = self._latency_percentiles()
+        if latency is not None:
+            values['servo latency p50 [ms]'] = round(latency[0], 3)
+            values['servo latency p99 [ms]'] = round(latency[1], 3)
+            values['servo latency max [ms]'] = round(latency[2], 3)
+        return values
+
+    def _report_status(self):
+        if self.pacer.slips:
+            return WARN, (
+                f'{self.pacer.slips} realtime slips ({self.pacer.slipped * 1e3:.0f} ms of sim '
+                'time not caught up): the host did not run the sim for that long'
+            )
+        return OK, 'stepping' if self.stepping else 'holding'
+
+    def latency_summary(self) -> str:
+        """'servo command latency ...: p50 x ms, p99 y ms ...' or '' before any brake."""
+        latency = self._latency_percentiles()
+        if latency is None:
+            return ''
+        p50, p99, largest, count = latency
+
         return (
             'servo command latency (feedback sample out -> hw/servo/command in, wall): '
-            f'p50 {pct(0.5):.2f} ms, p99 {pct(0.99):.2f} ms, max {values[-1]:.2f} ms over '
-            f'{len(values)} commands'
+            f'p50 {p50:.2f} ms, p99 {p99:.2f} ms, max {largest:.2f} ms over {count} commands'
         )
 
     def _poll(self, executor) -> None:
@@ -610,10 +684,6 @@ class SimNode(CountedPublishers, RobbitNode):
         if now >= self._next_service_poll:
             self._next_service_poll = now + _SERVICE_POLL
             executor.spin_once(timeout_sec=0.0)
-
-    def _target_wall(self, t_ns: int, factor: float) -> float:
-        wall0, sim0 = self._anchor
-        return wall0 + (t_ns - sim0) / NS_PER_S / factor
 
     def _log_rtf(self, final: bool = False) -> None:
         now = time.monotonic()
@@ -632,6 +702,11 @@ class SimNode(CountedPublishers, RobbitNode):
             f'{self._values["pacing"]}, lockstep timeouts {self.lockstep_timeouts}, '
             f'off-period commands {self.off_period_commands}, bad commands {self.bad_commands}'
             + (
+                f', realtime slips {self.pacer.slips} ({self.pacer.slipped * 1e3:.0f} ms)'
+                if self._values['pacing'] == 'realtime'
+                else ''
+            )
+            + (
                 f', paused {self.pauses} time(s) for {self.paused_wall:.1f} s, '
                 f'{self.stepped_periods} periods stepped'
                 if self.pauses
@@ -649,6 +724,8 @@ class SimNode(CountedPublishers, RobbitNode):
             if self._wall_start is None:
                 self._wall_start = self._log_wall = time.monotonic()
                 self._sim_start_ns = self._log_sim_ns = self.hw.time_ns
+                self.stepping = True
+                self.gaps.arm()
             if self._reset_requested:
                 self._reset_requested = False
                 self._servo_queue.clear()
@@ -713,6 +790,8 @@ def main(args=None) -> None:
         pass
     finally:
         if node is not None:
+            node.stepping = False
+            node.gaps.disarm()
             node._log_rtf(final=True)
             if node.latency_summary():
                 node.get_logger().info(node.latency_summary())

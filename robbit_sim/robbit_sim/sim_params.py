@@ -289,11 +289,32 @@ NODE_SPECS = (
         '',
         'realtime: sim time follows the wall clock times realtime_factor; max: no sleeping; '
         'lockstep: each control period waits for the hw/motor/command stamped with the '
-        'feedback stamp it answers (lockstep_command_delay periods back)',
+        'feedback stamp it answers (lockstep_command_delay periods back); read-only: the '
+        "drivers' heartbeats and watchdogs and the control path's priority are set up for it",
+        read_only=True,
         choices=PACING_MODES,
     ),
     ParamSpec(
         'realtime_factor', 1.0, '1', 'sim seconds per wall second in realtime pacing', 0.01, 100.0
+    ),
+    ParamSpec(
+        'realtime_catchup',
+        1.25,
+        '1',
+        'realtime: after a stall of the node, sim time runs at most this many times the '
+        'factor until it is back on the clock (a burst of samples would trip the '
+        "controllers' sim-time watchdogs)",
+        1.0,
+        4.0,
+    ),
+    ParamSpec(
+        'realtime_max_lag',
+        0.1,
+        's',
+        'realtime: further behind its clock than this, the sim gives the time up (a counted '
+        'slip) instead of catching it up',
+        0.0,
+        10.0,
     ),
     ParamSpec(
         'lockstep_timeout',
