@@ -15,6 +15,7 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>robbit_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>robbit_common</exec_depend>
   <exec_depend>robbit_bag</exec_depend>
   <exec_depend>robbit_sim</exec_depend>

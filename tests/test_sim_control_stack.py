@@ -69,9 +69,18 @@ def _finish(stack, tmp_path) -> dict:
 
 @pytest.mark.slow
 def test_a_5_s_pause_of_a_realtime_run_trips_nothing_and_the_run_goes_on(tmp_path, root_node):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from robbit_common.diagnostics import parse_array
+
     stack = start_stack(tmp_path, '--duration', '6')
-    clock = []
+    clock, sim_reports = [], []
+
+    def on_report(msg):
+        sim_reports.extend(e for n, e in parse_array(msg).items() if n == '/robbit/sim_node')
+
     root_node.node.create_subscription(Clock, '/clock', clock.append, 100)
+    root_node.node.create_subscription(DiagnosticArray, '/diagnostics', on_report, 50)
     try:
         root_node.spin_until(lambda: clock and ns(clock[-1]) > 2 * 10**9, 90, '2 s of sim time')
         paused = root_node.call(Trigger, '/robbit/sim_node/pause')
@@ -79,6 +88,7 @@ def test_a_5_s_pause_of_a_realtime_run_trips_nothing_and_the_run_goes_on(tmp_pat
         at = round(float(paused.message.split()[-2]) * 1e9)
         root_node.spin_for(5.0)
         assert ns(clock[-1]) == at, 'sim time moved while paused'
+        assert sim_reports[-1]['paused'] == 'yes'  # its /diagnostics report says so
         resumed = root_node.call(Trigger, '/robbit/sim_node/resume')
         assert resumed.success
         summary = _finish(stack, tmp_path)
@@ -92,6 +102,9 @@ def test_a_5_s_pause_of_a_realtime_run_trips_nothing_and_the_run_goes_on(tmp_pat
     assert summary['wall_time'] >= 6.0 + 5.0
     log = (tmp_path / 'run.logs' / 'sim_node.log').read_text()
     assert 'paused 1 time(s) for 5.' in log
+    # the real-time factor it reports leaves the 5 s paused out
+    final = [r for r in sim_reports if r.get('final')] or sim_reports
+    assert 0.8 < final[-1]['real-time factor'] < 1.2, final[-1]
 
 
 @pytest.mark.slow

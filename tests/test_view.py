@@ -163,6 +163,20 @@ def test_stack_view_serves_scene_plots_time_and_parameters(tmp_path):
     assert torques and all('torque_applied' in m for _, m in torques)
     assert client.decoded('/robbit/gait/metrics'), 'no online metrics'
 
+    # The nodes' /diagnostics reports: the DiagnosticArray layout for Foxglove's panels, and
+    # the run's health joined from them (issue 23)
+    assert client.channel('/diagnostics')['schemaName'] == 'diagnostic_msgs/msg/DiagnosticArray'
+    _, array = client.decoded('/diagnostics')[-1]
+    names = {status['name'] for status in array['status']}
+    assert {'/robbit/sim_node', '/robbit/brake_trigger', '/robbit/recorder'} <= names, names
+    _, health = client.decoded('/robbit/view/health')[-1]
+    assert health['real_time_factor'] > 0.5 and health['sim_paused'] is False
+    encoder = health['streams']['/robbit/encoder']
+    assert encoder['publisher'] == 'motor_driver' and encoder['sent'] > 1000
+    assert encoder['delivered']['brake_trigger'] > 0.9  # samples received / expected
+    rate = health['rates']['sim_node /robbit/hw/motor/feedback [Hz]']  # per wall second
+    assert 500 < rate < 1500, rate
+
     # Parameters: read from brake_trigger, set from the viewer, a bad value refused.
     assert before['/robbit/brake_trigger.torque'] == pytest.approx(0.16)
     assert before['/robbit/brake_trigger.impulse_limit'] == pytest.approx(0.059)

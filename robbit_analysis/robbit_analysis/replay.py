@@ -49,6 +49,7 @@ from robbit_analysis.playback import BagStream, PlaybackClock
 from robbit_bag.bag import files_of
 from robbit_bag.reader import DAMAGE_ERRORS, BagError, check_mcap, has_footer
 from robbit_bag.writer import adapt_qos_to_offers, parse_qos_profiles
+from robbit_common.diagnostics import NodeDiagnostics
 
 CLOCK_TOPIC = '/clock'
 
@@ -275,6 +276,19 @@ class Player:
             next_tick = max(next_tick + period, time.monotonic())  # late: no burst after it
             stop.wait(max(0.0, next_tick - time.monotonic()))
 
+    def report_values(self) -> dict:
+        """The player's /diagnostics values: where it is, how fast, what it published."""
+        with self.lock:
+            now = self.clock.bag_now() if self.started else self.begin_ns
+            values = {
+                'bag': str(self.path),
+                'bag time [s]': round(now * 1e-9, 6),
+                'rate': self.clock.rate,
+                'paused': 'yes' if self.clock.paused else 'no',
+                'published': self.published,
+            }
+        return values
+
     def finish(self) -> None:
         with self.lock:
             self.done = True
@@ -496,6 +510,8 @@ def main(argv=None) -> int:
             clock_rate=args.clock,
         )
         add_services(node, player)
+        report = NodeDiagnostics(node)  # its state on /diagnostics, as every node's
+        report.add_values(player.report_values)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         threads.append(threading.Thread(target=executor.spin, daemon=True))

@@ -15,6 +15,9 @@ What a viewer gets (log times and the server time are the run's sim time):
   live view alike: ``/robbit/sim/state`` (x, y, phi, flywheel_velocity = ω_rel, ...),
   ``/robbit/motor/state`` (torque_setpoint, torque_applied), ``/robbit/brake/events`` (dζ per
   hop: impulse) and ``/robbit/gait/metrics`` (speed, impulse_per_distance);
+- every node's report: ``/diagnostics`` (the DiagnosticArray layout in JSON, for Foxglove's
+  Diagnostics panels) and ``/robbit/view/health`` (per stream sent / received by each node,
+  trips, recorder losses, the sim's real-time factor, publish rates: diagnostics_view);
 - parameters ``/robbit/brake_trigger.torque`` and ``/robbit/brake_trigger.impulse_limit``:
   setting one in the viewer sets it on brake_trigger through its ROS parameter service (the
   answer, accepted or the reason it was refused, comes back as the parameter value and a
@@ -34,11 +37,13 @@ drawn while no client subscribes. Nothing here waits on the graph.
 from __future__ import annotations
 
 from collections import deque
+import json
 import math
 import sys
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import (
     ParameterEvent,
@@ -54,7 +59,10 @@ from rclpy.qos import (
 )
 
 from robbit_analysis import scene
+from robbit_analysis.diagnostics_view import diagnostic_array, graph_health
 from robbit_common import params as robbit_params
+from robbit_common.diagnostics import TOPIC as DIAGNOSTICS
+from robbit_common.diagnostics import parse_array
 from robbit_common.param_spec import ParamSpec
 from robbit_common.qos import contract_qos
 from robbit_msgs.msg import BrakeCommand, BrakeEvent, GaitMetrics, MotorState, RobotState
@@ -436,6 +444,13 @@ class ViewNode:
             contract_qos('brake/events', 100),
         )
         n.create_subscription(GaitMetrics, 'gait/metrics', lambda m: self.metrics.append(m), 10)
+        # every node's report (1/s each): the Diagnostics panel and the run's health
+        self.reports: dict[str, dict] = {}
+        self._reports_changed = False
+        self._last_t_ns = 0
+        n.create_subscription(
+            DiagnosticArray, DIAGNOSTICS, self._on_diagnostics, contract_qos(DIAGNOSTICS, 20)
+        )
         self.controller = AsyncParameterClient(n, CONTROLLER)
         self.controller.on_parameter_event(self._on_parameter_event)
         self.param_values: dict[str, float] = {}  # name on the viewer side -> value
@@ -451,6 +466,27 @@ class ViewNode:
         self.server = None
         self.channels = {}
 
+    def _on_diagnostics(self, msg) -> None:
+        reports = parse_array(msg)
+        with self._lock:
+            self.reports.update(reports)
+            self._reports_changed = True
+
+    def send_diagnostics(self) -> bool:
+        """The newest reports on ``/diagnostics`` (DiagnosticArray layout) and the run's health
+        on ``<ns>/view/health``, when a report came since the last frame; True if sent."""
+        with self._lock:
+            if not self._reports_changed:
+                return False
+            reports = dict(self.reports)
+            self._reports_changed = False
+        if not self.channels:
+            return False
+        t_ns = self._last_t_ns  # sim time stands still while the sim is paused: the last one
+        self.channels['diagnostics'].log(diagnostic_array(reports, t_ns), log_time=t_ns)
+        self.channels['health'].log(graph_health(reports), log_time=t_ns)
+        return True
+
     # -- Foxglove -------------------------------------------------------------------------
     def start_server(self):
         import foxglove
@@ -465,6 +501,17 @@ class ViewNode:
             'motor': foxglove.Channel(f'{ns}/motor/state', schema=json_schema(MOTOR_FIELDS)),
             'brake': foxglove.Channel(f'{ns}/brake/events', schema=json_schema(BRAKE_FIELDS)),
             'metrics': foxglove.Channel(f'{ns}/gait/metrics', schema=json_schema(METRICS_FIELDS)),
+            # the ROS layout in JSON, under its ROS type name: Foxglove's Diagnostics panels
+            'diagnostics': foxglove.Channel(
+                DIAGNOSTICS,
+                schema=foxglove.Schema(
+                    name='diagnostic_msgs/msg/DiagnosticArray',
+                    encoding='jsonschema',
+                    data=json.dumps({'type': 'object'}).encode(),
+                ),
+                message_encoding='json',
+            ),
+            'health': foxglove.Channel(f'{ns}/view/health'),
         }
         self.server = foxglove.start_server(
             name='robbit',
@@ -611,10 +658,12 @@ class ViewNode:
                 self.channels['metrics'].log(
                     as_dict(msg, METRICS_FIELDS), log_time=stamp_ns(msg.header.stamp)
                 )
+        self.send_diagnostics()  # also while the sim is paused (no state then)
         if state is None:
             return False
         started = time.perf_counter()
         t_ns = stamp_ns(state.header.stamp)
+        self._last_t_ns = max(self._last_t_ns, t_ns)
         if self.trail and t_ns < self.trail[-1][0]:
             self.trail.clear()  # time went back: a new run or a replay loop
         self.trail.append((t_ns, float(state.x), float(state.y)))

@@ -389,6 +389,31 @@ class Recorder(RobbitNode):
 
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.add_values(self.counters)
+        self.diagnostics.add_values(self._rosbag2_values)
+        self.diagnostics.set_status(self._report_status)
+
+    def _rosbag2_values(self) -> dict:
+        """Its rosbag2 features in the report: pause, splits, snapshots, where it writes."""
+        values = {
+            'paused': 'yes' if self.paused else 'no',
+            'paused messages': self.paused_messages,
+            'bag': str(self.bag.path),
+        }
+        if isinstance(self.bag, SplitBagWriter):
+            values['file'] = self.bag.current_path.name
+            values['splits'] = len(self.bag.files)
+        if self.cache is not None:
+            values['snapshots'] = self.snapshots
+            values['cached messages'] = len(self.cache)
+        return values
+
+    def _report_status(self):
+        from robbit_common.diagnostics import OK, WARN
+
+        lost = sum(self.losses().values())
+        if lost or self.write_errors:
+            return WARN, f'lost {lost} messages, {self.write_errors} not written'
+        return OK, 'paused' if self.paused else 'recording'
 
     def counters(self) -> dict:
         """The recorder's report: messages received, written and lost, per topic."""

@@ -18,6 +18,29 @@ from collections import Counter
 FINAL_REPORT_WAIT = 0.5  # [s, wall] the most a node waits for its last report to be acknowledged
 
 
+class PublishRates:
+    """{'rate <topic> [Hz]': messages per wall second since the last report} of the topics a
+    node publishes: a value source of its /diagnostics report (the rates rqt shows)."""
+
+    def __init__(self, node, now=None) -> None:
+        import time
+
+        self._node, self._now = node, now or time.monotonic
+        self._last: tuple[float, dict] | None = None
+
+    def __call__(self) -> dict:
+        now = self._now()
+        counts = dict(getattr(self._node, 'published_counts', {}))
+        last, self._last = self._last, (now, counts)
+        if last is None or now <= last[0]:
+            return {}
+        dt = now - last[0]
+        return {
+            f'rate {t} [Hz]': round((n - last[1].get(t, 0)) / dt, 2)
+            for t, n in sorted(counts.items())
+        }
+
+
 class CountedPublishers:
     """Every publisher made by create_publisher counts its messages; destroy_node logs them."""
 
@@ -80,6 +103,7 @@ class CountedPublishers:
 
         self.diagnostics = NodeDiagnostics(self, period=period)
         self.diagnostics.add_values(self.counters)
+        self.diagnostics.add_values(PublishRates(self))
         return self.diagnostics
 
     def destroy_node(self):

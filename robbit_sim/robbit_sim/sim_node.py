@@ -644,6 +644,11 @@ class SimNode(CountedPublishers, RobbitNode):
             'lockstep timeouts': self.lockstep_timeouts,
             'off-period commands': self.off_period_commands,
             'bad commands': self.bad_commands,
+            'real-time factor': round(self.real_time_factor(), 4),
+            'paused': 'yes' if self._paused else 'no',
+            'pauses': self.pauses,
+            'paused [s]': round(self.paused_wall, 3),
+            'stepped periods': self.stepped_periods,
         }
         latency = self._latency_percentiles()
         if latency is not None:
@@ -658,7 +663,19 @@ class SimNode(CountedPublishers, RobbitNode):
                 f'{self.pacer.slips} realtime slips ({self.pacer.slipped * 1e3:.0f} ms of sim '
                 'time not caught up): the host did not run the sim for that long'
             )
+        if self._paused:
+            return OK, f'paused at sim time {self.hw.time_ns / NS_PER_S:.3f} s'
         return OK, 'stepping' if self.stepping else 'holding'
+
+    def real_time_factor(self) -> float:
+        """Sim seconds per wall second since the clock started, the time paused left out (0
+        before the start)."""
+        if self._wall_start is None:
+            return 0.0
+        now = time.monotonic()
+        paused = self.paused_wall + (now - self._paused_since if self._paused else 0.0)
+        running = now - self._wall_start - paused
+        return (self.hw.time_ns - self._sim_start_ns) / NS_PER_S / max(running, 1e-9)
 
     def latency_summary(self) -> str:
         """'servo command latency ...: p50 x ms, p99 y ms ...' or '' before any brake."""
