@@ -14,7 +14,7 @@ p50/p99 (the sim times each brake command against the feedback sample it answers
 watchdog / encoder-timeout trips and the recorder's losses. Asserts nothing.
 
     python bench/bench_graph.py [--duration 60] [--lockstep-duration 20] [--no-emulated]
-                                [--json FILE]
+                                [--max-bag-duration S] [--json FILE]
 """
 
 from __future__ import annotations
@@ -166,7 +166,7 @@ def run_stack(label: str, args: list[str], duration: float, workdir: pathlib.Pat
     out['streams'] = streams
     bag = pathlib.Path(out['summary'].get('bag') or workdir / f'{name}.mcap')
     out['overshoot'], out['brake_stamps'] = trigger_figures(bag)
-    out['cycle_rate'] = cycle_rate(bag) if bag.is_file() else None
+    out['cycle_rate'] = cycle_rate(bag) if bag.exists() else None
     return out
 
 
@@ -191,7 +191,7 @@ def trigger_figures(bag: pathlib.Path):
         return None, []
     import numpy as np
 
-    if not bag.is_file():
+    if not bag.exists():  # a file, or a bag directory (a split recording)
         return None, []
     impulses, stamps, limit = [], [], None
     with AnyReader([bag]) as reader:
@@ -211,7 +211,9 @@ def run_impulse_limit(bag: pathlib.Path) -> float | None:
     """brake_trigger's impulse_limit from the bag's robbit metadata (the run's parameter file)."""
     from mcap.reader import make_reader
 
-    with open(bag, 'rb') as handle:
+    from robbit_bag.layout import bag_files
+
+    with open(bag_files(bag)[0], 'rb') as handle:
         for record in make_reader(handle).iter_metadata():
             if record.name == 'robbit':
                 params = json.loads(record.metadata.get('parameters', '{}'))
@@ -282,6 +284,13 @@ def main(argv=None) -> int:
     parser.add_argument('--lockstep-duration', type=float, default=20.0)
     parser.add_argument('--no-emulated', action='store_true')
     parser.add_argument('--no-lockstep', action='store_true')
+    parser.add_argument(
+        '--max-bag-duration',
+        type=float,
+        default=0.0,
+        metavar='S',
+        help='also run realtime with the recorder splitting every S s (issue 23)',
+    )
     parser.add_argument('--json', type=pathlib.Path)
     args = parser.parse_args(argv)
     print(f'graph benchmark: demo config, load average before {os.getloadavg()[0]:.2f}')
@@ -290,6 +299,10 @@ def main(argv=None) -> int:
         work = pathlib.Path(tmp)
         results.append(run_stack('realtime sim', [], args.duration, work))
         print_run(results[-1])
+        if args.max_bag_duration > 0:
+            split = ['--max-bag-duration', f'{args.max_bag_duration:g}']
+            results.append(run_stack('realtime sim split', split, args.duration, work))
+            print_run(results[-1])
         if not args.no_lockstep:
             a = run_stack('lockstep a', ['--pacing', 'lockstep'], args.lockstep_duration, work)
             print_run(a)

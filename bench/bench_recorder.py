@@ -102,14 +102,17 @@ def publish(seconds: float, factor: float) -> None:
     rclpy.try_shutdown()
 
 
-def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
+def run_level(seconds: float, factor: float, workdir: pathlib.Path, split: float = 0.0) -> dict:
+    """One level; ``split`` > 0: the recorder splits every ``split`` s (a bag directory)."""
     from mcap.reader import make_reader
 
     sys.path.insert(0, str(ROOT / 'tests'))
+    from robbit_bag.layout import bag_files
     from robbit_common.testing import resolve_executable
 
-    bag = workdir / f'bench_{factor:g}.mcap'
-    recorder_log = workdir / f'recorder_{factor:g}.log'
+    suffix = f'{factor:g}' + (f'_split{split:g}' if split else '')
+    bag = workdir / (f'bench_{suffix}' if split else f'bench_{suffix}.mcap')
+    recorder_log = workdir / f'recorder_{suffix}.log'
     recorder = subprocess.Popen(
         [
             str(resolve_executable('robbit_bringup', 'recorder')),
@@ -122,6 +125,7 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
             'use_sim_time:=true',
             '-p',
             'overwrite:=true',
+            *(['-p', f'max_bag_duration:={split}'] if split else []),
         ],
         stdout=open(recorder_log, 'w'),  # noqa: SIM115 - the child keeps it
         stderr=subprocess.STDOUT,
@@ -154,10 +158,12 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
         except subprocess.TimeoutExpired:
             recorder.kill()
     counts, payload = {}, 0
-    with open(bag, 'rb') as f:
-        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            payload += len(message.data)
+    files = bag_files(bag)
+    for path in files:
+        with open(path, 'rb') as f:
+            for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                payload += len(message.data)
     sent = {('/clock' if t == '/clock' else '/robbit/' + t): n for t, n in result['sent'].items()}
     sensor = {'/robbit/' + t for t in SENSOR}
     dropped = {
@@ -173,7 +179,8 @@ def run_level(seconds: float, factor: float, workdir: pathlib.Path) -> dict:
         'sent': sum(sent.values()),
         'msg_per_s': total / result['seconds'],
         'mb_per_s': payload / result['seconds'] / 1e6,
-        'file_mb': bag.stat().st_size / 1e6,
+        'file_mb': sum(p.stat().st_size for p in files) / 1e6,
+        'files': len(files),
         'dropped_reliable': dropped,
         'sensor_loss': sum(sent[t] - counts.get(t, 0) for t in sensor),
         'recorder_cpu': recorder_cpu,
@@ -200,19 +207,25 @@ def main() -> None:
     lock = claim_domain_id()  # noqa: F841 - held until exit
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 5.0
     factors = [float(f) for f in sys.argv[2:]] or [1.0, 2.0, 4.0, 8.0]
-    print(f'stack rate: {STACK_RATE:.0f} msg/s (factor 1); {seconds:g} s per level')
+    split = min(1.0, seconds / 4)  # [s] per file of the split runs
+    print(
+        f'stack rate: {STACK_RATE:.0f} msg/s (factor 1); {seconds:g} s per level, each level '
+        f'once into one file and once split every {split:g} s (max_bag_duration)'
+    )
+    levels = [(f, s) for f in factors for s in (0.0, split)]
     with tempfile.TemporaryDirectory() as tmp:
-        for factor in factors:
-            r = run_level(seconds, factor, pathlib.Path(tmp))
+        for factor, every in levels:
+            r = run_level(seconds, factor, pathlib.Path(tmp), every)
             verdict = (
                 'nothing dropped'
                 if not r['dropped_reliable']
                 else (f'DROPPED {r["dropped_reliable"]}')
             )
+            layout = f'{r["files"]} files' if every else 'one file'
             print(
-                f'factor {factor:g}: offered {r["offered_rate"]:.0f} msg/s, recorded '
+                f'factor {factor:g} ({layout}): offered {r["offered_rate"]:.0f} msg/s, recorded '
                 f'{r["recorded"]}/{r["sent"]} = {r["msg_per_s"]:.0f} msg/s, '
-                f'{r["mb_per_s"]:.2f} MB/s payload, file {r["file_mb"]:.2f} MB (zstd), '
+                f'{r["mb_per_s"]:.2f} MB/s payload, {r["file_mb"]:.2f} MB (zstd), '
                 f'best-effort streams lost {r["sensor_loss"]}; reliable: {verdict}; '
                 f'recorder CPU {r["recorder_cpu"]:.3f} cores '
                 f'({1e6 * r["recorder_cpu"] / max(r["msg_per_s"], 1e-9):.1f} us/message)',
