@@ -29,9 +29,43 @@ import sys
 import tempfile
 import time
 
-from robbit_bringup.health import NodeHealth
-
 NS = '/robbit'
+_COUNTS = re.compile(r'\]: (published|received): (.*)$')
+_LOST_LINE = re.compile(r'\]: lost (\d+) messages')
+TRIP_PATTERNS = {
+    'watchdog': re.compile(r'\[ERROR\].*watchdog: no torque setpoint'),
+    'stale_encoder': re.compile(r'\[ERROR\].*encoder stale'),
+    'wall_watchdog': re.compile(r'\[ERROR\].*wall-time watchdog'),
+}
+
+
+class NodeHealth:
+    """What one node's log says (its counts as it went, its trips): the bench reads the logs
+    (the stack's own summary takes the nodes' /diagnostics reports)."""
+
+    def __init__(self):
+        self.published, self.received = {}, {}
+        self.trips = dict.fromkeys(TRIP_PATTERNS, 0)
+        self.lost = None
+
+    def feed(self, line: str) -> None:
+        match = _COUNTS.search(line)
+        if match:
+            target = self.published if match.group(1) == 'published' else self.received
+            for item in match.group(2).split(', '):
+                topic, _, number = item.strip().rpartition(' ')
+                if topic and number.isdigit():
+                    target[topic] = int(number)
+            return
+        for kind, pattern in TRIP_PATTERNS.items():
+            if pattern.search(line):
+                self.trips[kind] += 1
+                return
+        match = _LOST_LINE.search(line)
+        if match:
+            self.lost = int(match.group(1))
+
+
 # (stream, publishing node, [(receiving node, how it counts: 'received' or 'bag')])
 STREAMS = (
     ('hw/motor/feedback', 'sim_node', ('motor_driver', 'recorder')),

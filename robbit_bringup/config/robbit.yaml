@@ -13,8 +13,8 @@
     use_sim_time: true
     output: runs/run.mcap        # the stack overrides this with runs/<name>.mcap
     topics: [motor/torque_setpoint, motor/state, encoder, brake/command, brake/events, sim/state,
-             hw/motor/command, hw/motor/feedback, hw/servo/command, gait/metrics, mocap/pose,
-             /clock]
+             sim/paused, hw/motor/command, hw/motor/feedback, hw/servo/command, gait/metrics,
+             mocap/pose, /clock]
     flush_period: 0.5            # [s] wall clock; a crash loses at most this much
     compression: zstd            # zstd | lz4 | none
     run_parameters: ''           # YAML/JSON text or file path: written to the robbit record
@@ -23,6 +23,16 @@
     poll_period: 0.01            # [s] wall clock: queued messages are taken this often
     overwrite: false
     fsync: false
+    # rosbag2's record options (docs/analysis.md; robbit-stack --max-bag-duration S, ...)
+    max_bag_size: 0              # [bytes] split files at this size; 0: no limit
+    max_bag_duration: 0.0        # [s] split files this long; 0: no limit (then one .mcap file)
+    snapshot_mode: false         # keep the last messages in memory, write them on ~/snapshot
+    max_cache_size: 104857600    # [bytes] snapshot cache
+    max_cache_duration: 0.0      # [s] snapshot window; 0: by size only
+    start_paused: false          # ~/resume starts writing
+    regex: ''                    # also record topics matching this
+    exclude_regex: ''            # never record topics matching this
+    exclude_topics: ['']         # never record these
 
 /robbit/gait_metrics:
   ros__parameters:
