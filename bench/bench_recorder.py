@@ -66,10 +66,10 @@ def publish(seconds: float, factor: float) -> None:
         )
         pubs[topic], msgs[topic] = node.create_publisher(cls, topic, qos), cls()
     clock_pub = node.create_publisher(Clock, '/clock', reliable)
-    # /clock: the recorder's own subscription plus rclpy's TimeSource (use_sim_time).
+    # /clock: the recorder's own subscription (the go waits for its matches anyway)
     while not (
         all(p.get_subscription_count() for p in pubs.values())
-        and clock_pub.get_subscription_count() >= 2
+        and clock_pub.get_subscription_count() >= 1
     ):
         rclpy.spin_once(node, timeout_sec=0.05)
     print('READY', flush=True)

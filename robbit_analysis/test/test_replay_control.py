@@ -138,5 +138,9 @@ def test_keys_on_a_terminal_pause_and_resume(test_node, bag, tmp_path):
         assert len(got) == count  # paused
     finally:
         replay.terminate()
-        replay.wait(10)
+        try:
+            replay.wait(10)
+        except subprocess.TimeoutExpired:
+            replay.kill()
+            replay.wait(5)
         os.close(controller)

@@ -240,10 +240,13 @@ class SplitBagWriter:
 
 class SnapshotCache:
     """The last messages, for snapshot mode: at most ``max_bytes`` of payload and (when
-    ``max_duration`` > 0) only those whose log time is within ``max_duration`` s of the newest.
+    ``max_duration`` > 0) only those whose publish time is within ``max_duration`` s of the
+    newest (or of the snapshot's time).
 
-    Entries are (topic, data, log_time, publish_time, sequence), in arrival order (each topic's
-    log times never go back, so a topic's entries are in time order)."""
+    The window is on the publish time: the recorder's is the header stamp, when the sample was
+    taken (the log time for a type without one); a log time is the clock when the message was
+    taken, up to a poll period later. Entries are (topic, data, log_time, publish_time,
+    sequence), in arrival order (a topic's stamps are in time order)."""
 
     def __init__(self, max_bytes: int = 100 * 1024 * 1024, max_duration: float = 0.0) -> None:
         if max_bytes <= 0 and max_duration <= 0:
@@ -261,11 +264,11 @@ class SnapshotCache:
     def add(self, name: str, data, log_time: int, publish_time: int, sequence: int) -> None:
         self._entries.append((name, data, log_time, publish_time, sequence))
         self.bytes += len(data)
-        if self.newest_ns is None or log_time > self.newest_ns:
-            self.newest_ns = log_time
+        if self.newest_ns is None or publish_time > self.newest_ns:
+            self.newest_ns = publish_time
         if (self.max_bytes is not None and self.bytes > self.max_bytes) or (
             self.max_duration_ns is not None
-            and self._entries[0][2] < self.newest_ns - self.max_duration_ns
+            and self._entries[0][3] < self.newest_ns - self.max_duration_ns
         ):
             self.trim()
 
@@ -282,7 +285,7 @@ class SnapshotCache:
         newest = self.newest_ns if now_ns is None else max(now_ns, self.newest_ns or now_ns)
         if self.max_duration_ns is not None and newest is not None:
             oldest = newest - self.max_duration_ns
-            while entries and entries[0][2] < oldest:
+            while entries and entries[0][3] < oldest:
                 self.bytes -= len(entries.popleft()[1])
                 self.dropped += 1
 
@@ -294,7 +297,7 @@ class SnapshotCache:
         if self.max_duration_ns is not None and taken:
             newest = self.newest_ns if now_ns is None else max(now_ns, self.newest_ns)
             oldest = newest - self.max_duration_ns
-            kept = [e for e in taken if e[2] >= oldest]
+            kept = [e for e in taken if e[3] >= oldest]
             self.dropped += len(taken) - len(kept)
             taken = kept
         self._entries.clear()

@@ -132,10 +132,10 @@ def test_split_on_request_and_by_size(tmp_path):
 def test_snapshot_cache_keeps_the_window_and_the_byte_limit():
     cache = SnapshotCache(max_bytes=0, max_duration=2.0)
     for i in range(10_000):  # 10 s at 1 kHz, two topics interleaved
-        cache.add('/a', b'x' * 10, i * 10**6, 0, i)
-        cache.add('/b', b'y' * 10, i * 10**6, 0, i)
+        cache.add('/a', b'x' * 10, i * 10**6 + 3, i * 10**6, i)  # logged a little later
+        cache.add('/b', b'y' * 10, i * 10**6 + 5, i * 10**6, i)
     taken = cache.take(now_ns=9_999 * 10**6)
-    times = sorted({e[2] for e in taken})
+    times = sorted({e[3] for e in taken})  # the window is on the stamps
     assert times[0] == 7_999 * 10**6 and times[-1] == 9_999 * 10**6
     assert {e[0] for e in taken} == {'/a', '/b'} and len(cache) == 0
     small = SnapshotCache(max_bytes=1000)

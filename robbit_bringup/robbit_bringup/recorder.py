@@ -71,6 +71,7 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
 from std_srvs.srv import Trigger
 import yaml
 
@@ -277,7 +278,7 @@ RECORDER_PARAMETERS = (
         'max_cache_duration',
         0.0,
         's',
-        'snapshot mode: keep the messages of the last this many s of log time; 0: no limit',
+        'snapshot mode: keep the messages of the last this many s (header stamp); 0: no limit',
         0.0,
         1e6,
         True,
@@ -317,6 +318,8 @@ class Recorder(RobbitNode):
         self.queue_depth = values['queue_depth']
         self.poll_period = values['poll_period']
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._clock_set_ns = None  # the node clock's sim time, set by take_all
+        self._owns_clock = self.sim_time and self._own_the_clock()
         self.check_overrides()  # before the file exists: a failed start leaves no bag
         self.bag = self._open_bag(values)
 
@@ -541,6 +544,20 @@ class Recorder(RobbitNode):
                 reason='snapshot_mode needs max_cache_size or max_cache_duration > 0',
             )
         return SetParametersResult(successful=True)
+
+    def _own_the_clock(self) -> bool:
+        """Drop rclpy's own /clock subscription (TimeSource's): the executor dispatched it,
+        one pass (~0.3-1 ms of CPU here) per /clock message, the largest share of the
+        recorder's CPU at 1 kHz. The recorder takes /clock itself anyway (take_all) and sets
+        the node clock from it, so node.now() stays the sim time. False when this rclpy has no
+        such subscription (then TimeSource keeps the clock)."""
+        source = getattr(self, '_time_source', None)
+        subscription = getattr(source, '_clock_sub', None)
+        if subscription is None:
+            return False
+        self.destroy_subscription(subscription)
+        source._clock_sub = None
+        return True
 
     def _value_of(self, name: str, changes: dict):
         """A parameter's value in a change set, else its override, else its default."""
@@ -884,6 +901,11 @@ class Recorder(RobbitNode):
             for data, info in take_all(record['subscription'], TAKE_LIMIT, raw=True):
                 self._on_message(name, data, info, stamped, is_clock)
                 total += 1
+        if self._owns_clock and self.clock_ns is not None and self.clock_ns != self._clock_set_ns:
+            self._clock_set_ns = self.clock_ns
+            self.get_clock().set_ros_time_override(
+                Time(nanoseconds=self.clock_ns, clock_type=ClockType.ROS_TIME)
+            )
         return total
 
     def drain(self) -> int:

@@ -94,7 +94,7 @@ def publish_main(argv):
     parser.add_argument('--count', type=int, default=100)
     parser.add_argument('--period', type=float, default=0.002)
     parser.add_argument('--forever', action='store_true', help='keep publishing until stopped')
-    parser.add_argument('--clock-subscribers', type=int, default=2)
+    parser.add_argument('--clock-subscribers', type=int, default=1)
     parser.add_argument('--wait-go', action='store_true', help='after READY, wait for "go"')
     parser.add_argument('--jump-back-at', type=int, help='clock and stamps restart at this step')
     parser.add_argument('--clock-every', type=int, default=1, help='/clock at every Nth step')
@@ -118,7 +118,7 @@ def publish_main(argv):
     clock_pub = node.create_publisher(Clock, '/clock', reliable)
 
     def recorder_ready():
-        # /clock: the recording subscription, plus rclpy's TimeSource one under sim time.
+        # /clock: the recorder's own (it sets its node clock from it, no TimeSource one)
         return clock_pub.get_subscription_count() >= args.clock_subscribers and all(
             p.get_subscription_count() >= 1 for p in publishers.values()
         )

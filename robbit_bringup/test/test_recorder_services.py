@@ -68,6 +68,19 @@ def _sent_at(log) -> int:
 def test_split_on_the_service_loses_nothing_and_doubles_nothing(
     ros_processes, test_node, tmp_path
 ):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    reports = []  # the recorder's /diagnostics stamps: its node clock, sim time
+    test_node.node.create_subscription(
+        DiagnosticArray,
+        '/diagnostics',
+        lambda m: reports.extend(
+            m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            for s in m.status
+            if s.name == '/robbit/recorder'
+        ),
+        10,
+    )
     bag = tmp_path / 'asked'  # no .mcap suffix: a bag directory
     recorder = start_recorder(ros_processes, bag)
     publisher, log = start_publisher(tmp_path, '--count', '600', '--period', '0.004', '--progress')
@@ -94,6 +107,9 @@ def test_split_on_the_service_loses_nothing_and_doubles_nothing(
     assert {t: v['count'] for t, v in info['topics'].items()} == counts
     assert info['metadata_yaml'] == 'matches the files'
     assert info['recorder']['splits'] == 2 and info['recorder']['lost_total'] == 0
+    # the recorder sets its node clock from the /clock it takes (no rclpy /clock dispatch):
+    # its reports during the run are stamped in the publisher's sim time
+    assert any(CLOCK_START_NS <= t <= CLOCK_START_NS + 600 * STEP_NS for t in reports), reports
 
 
 @pytest.mark.ros
@@ -173,7 +189,7 @@ def test_snapshot_holds_the_last_seconds_of_every_topic(ros_processes, test_node
     window_ns = round(window * 1e9)
     for topic, entries in snapshot.items():
         times = [t for t, _s in entries]  # the steps the messages were sent at
-        assert call_ns - window_ns - STEP_NS <= times[0] and times[-1] <= call_ns, topic
+        assert call_ns - window_ns <= times[0] and times[-1] <= call_ns + STEP_NS, topic
         if topic in RELIABLE:  # the last N s before the call, +-1 period, every message
             assert times[0] <= call_ns - window_ns + STEP_NS, topic
             assert call_ns - STEP_NS <= times[-1], topic
