@@ -56,8 +56,10 @@ def root_node():
     node.close()
 
 
-def _finish(stack, tmp_path) -> dict:
+def _finish(stack, tmp_path, node=None) -> dict:
     try:
+        if node is not None:  # its subscriptions keep taking the nodes' last reports
+            node.spin_until(lambda: stack.poll() is not None, 120, 'the stack to end')
         stack.wait(120)
     finally:
         if stack.poll() is None:
@@ -89,9 +91,13 @@ def test_a_5_s_pause_of_a_realtime_run_trips_nothing_and_the_run_goes_on(tmp_pat
         root_node.spin_for(5.0)
         assert ns(clock[-1]) == at, 'sim time moved while paused'
         assert sim_reports[-1]['paused'] == 'yes'  # its /diagnostics report says so
+        # a step from paused in realtime pacing: paced from its start (no slip of the pause)
+        request = StepSimulation.Request(steps=200)
+        done = root_node.call(StepSimulation, '/robbit/sim_node/step_simulation', request, 60)
+        assert done.success, done.status_message
         resumed = root_node.call(Trigger, '/robbit/sim_node/resume')
         assert resumed.success
-        summary = _finish(stack, tmp_path)
+        summary = _finish(stack, tmp_path, root_node)
     finally:
         if stack.poll() is None:
             stack.kill()
@@ -105,6 +111,7 @@ def test_a_5_s_pause_of_a_realtime_run_trips_nothing_and_the_run_goes_on(tmp_pat
     # the real-time factor it reports leaves the 5 s paused out
     final = [r for r in sim_reports if r.get('final')] or sim_reports
     assert 0.8 < final[-1]['real-time factor'] < 1.2, final[-1]
+    assert final[-1]['slips'] == 0 and final[-1]['stepped periods'] == 200, final[-1]
 
 
 @pytest.mark.slow

@@ -356,6 +356,8 @@ class SimNode(CountedPublishers, RobbitNode):
             return response
         self._step_from_ns = self.hw.time_ns
         self._steps_left = int(request.steps)
+        self._end_pause_interval()  # the stepped periods run: their wall time is not paused
+        self.pacer.reset()  # realtime pacing starts from the first stepped period
         response.status_message = await self._wait_for_loop('step')
         response.success = True
         return response
@@ -392,6 +394,7 @@ class SimNode(CountedPublishers, RobbitNode):
                 self._answer('state', f'robot state set at sim time {t:.6f} s')
         if self._pause_requested is True and not self._paused:
             self._paused, self._paused_since = True, time.monotonic()
+            self.pacer.reset()
             self.pauses += 1
             self._publish_clock_now()
             self.paused_pub.publish(Bool(data=True))
@@ -400,13 +403,16 @@ class SimNode(CountedPublishers, RobbitNode):
         elif self._pause_requested is False and self._paused:
             self._paused = False
             now = time.monotonic()
-            self.paused_wall += now - self._paused_since
+            paused_for = self.paused_wall
+            self._end_pause_interval()
+            self._paused_since = None
+            paused_for = self.paused_wall - paused_for
             self.pacer.reset()  # realtime pacing starts from here
             self._log_wall, self._log_sim_ns = now, self.hw.time_ns
             self.paused_pub.publish(Bool(data=False))
             self.get_logger().info(
-                f'~/resume: playing from sim time {t:.6f} s (paused '
-                f'{now - self._paused_since:.3f} s of wall time)'
+                f'~/resume: playing from sim time {t:.6f} s (paused {paused_for:.3f} s of '
+                'wall time since the pause or the last step)'
             )
             self._answer('resume', f'playing from sim time {t:.6f} s')
         self._pause_requested = None
@@ -416,6 +422,13 @@ class SimNode(CountedPublishers, RobbitNode):
             return True
         return False
 
+    def _end_pause_interval(self) -> None:
+        """Count the wall time paused so far (the real-time factor leaves it out)."""
+        now = time.monotonic()
+        if self._paused_since is not None:
+            self.paused_wall += now - self._paused_since
+        self._paused_since = now
+
     def _stepped(self) -> None:
         """After a period of a ~/step_simulation: the last one publishes /clock and answers."""
         self._steps_left -= 1
@@ -423,6 +436,7 @@ class SimNode(CountedPublishers, RobbitNode):
         if self._steps_left == 0:
             self._publish_clock_now()
             self.pacer.reset()
+            self._paused_since = time.monotonic()  # paused again from here
             n = round((self.hw.time_ns - self._step_from_ns) / self.hw.period_ns)
             text = (
                 f'stepped {n} periods: sim time {self._step_from_ns / NS_PER_S:.6f} -> '
@@ -673,7 +687,9 @@ class SimNode(CountedPublishers, RobbitNode):
         if self._wall_start is None:
             return 0.0
         now = time.monotonic()
-        paused = self.paused_wall + (now - self._paused_since if self._paused else 0.0)
+        stepping = self._steps_left > 0
+        ongoing = self._paused and not stepping and self._paused_since is not None
+        paused = self.paused_wall + (now - self._paused_since if ongoing else 0.0)
         running = now - self._wall_start - paused
         return (self.hw.time_ns - self._sim_start_ns) / NS_PER_S / max(running, 1e-9)
 
