@@ -108,10 +108,15 @@ def test_a_5_s_pause_of_a_realtime_run_trips_nothing_and_the_run_goes_on(tmp_pat
     assert summary['wall_time'] >= 6.0 + 5.0
     log = (tmp_path / 'run.logs' / 'sim_node.log').read_text()
     assert 'paused 1 time(s) for 5.' in log
-    # the real-time factor it reports leaves the 5 s paused out
+    # the real-time factor it reports leaves the 5 s paused out: with the pause counted it is
+    # the summary's (sim time / wall time); without, at least a quarter higher whatever the
+    # host's load (6 s of sim, ~5.2 s paused)
     final = [r for r in sim_reports if r.get('final')] or sim_reports
-    assert 0.8 < final[-1]['real-time factor'] < 1.2, final[-1]
-    assert final[-1]['slips'] == 0 and final[-1]['stepped periods'] == 200, final[-1]
+    assert final[-1]['real-time factor'] > 1.25 * summary['realtime_factor'], (final[-1], summary)
+    assert final[-1]['stepped periods'] == 200, final[-1]
+    # the step from the pause is paced from its start: the pause is no slip (a loaded host may
+    # still make the sim slip, by less than the 5 s paused)
+    assert final[-1]['slipped [ms]'] < 4500, final[-1]
 
 
 @pytest.mark.slow

@@ -546,17 +546,18 @@ class Recorder(RobbitNode):
         return SetParametersResult(successful=True)
 
     def _own_the_clock(self) -> bool:
-        """Drop rclpy's own /clock subscription (TimeSource's): the executor dispatched it,
+        """Keep rclpy's TimeSource /clock subscription out of the executor: it dispatched it,
         one pass (~0.3-1 ms of CPU here) per /clock message, the largest share of the
         recorder's CPU at 1 kHz. The recorder takes /clock itself anyway (take_all) and sets
-        the node clock from it, so node.now() stays the sim time. False when this rclpy has no
-        such subscription (then TimeSource keeps the clock)."""
+        the node clock from it, so node.now() stays the sim time. The subscription stays (in a
+        group no executor runs): destroying it raced the stack's count of /clock subscribers,
+        for which the sim waits. False when this rclpy has no such subscription (then
+        TimeSource keeps the clock)."""
         source = getattr(self, '_time_source', None)
         subscription = getattr(source, '_clock_sub', None)
         if subscription is None:
             return False
-        self.destroy_subscription(subscription)
-        source._clock_sub = None
+        subscription.callback_group = PolledGroup()
         return True
 
     def _value_of(self, name: str, changes: dict):

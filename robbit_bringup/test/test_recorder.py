@@ -118,7 +118,7 @@ def publish_main(argv):
     clock_pub = node.create_publisher(Clock, '/clock', reliable)
 
     def recorder_ready():
-        # /clock: the recorder's own (it sets its node clock from it, no TimeSource one)
+        # /clock: at least the recorder's own (release_publisher waits for its matches)
         return clock_pub.get_subscription_count() >= args.clock_subscribers and all(
             p.get_subscription_count() >= 1 for p in publishers.values()
         )
