@@ -192,7 +192,7 @@ def sim_graph(
             'sim_node',
             'robbit_sim',
             'sim_node',
-            ('/clock', 'hw/motor/feedback', 'sim/state'),
+            ('/clock', 'hw/motor/feedback', 'sim/state', 'sim/paused'),
             subscribes,
             use_sim_time=False,
             parameters=sim_parameters,
