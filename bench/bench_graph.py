@@ -9,7 +9,9 @@ Runs (each a real stack: every node its own process, the recorder and mocap incl
 - realtime with a CPU's descheduling injected (tests/steal_hog.py: a SCHED_FIFO hog on one CPU
   for 20-80 ms at random times, --steal % of one CPU, the graph's threads on that CPU held
   there), --steal-runs times of --steal-duration s: the issue-22 target (0 trips, impulse at
-  the lock within 3 %, RTF >= 0.97). Skipped with the reason without the right to SCHED_FIFO.
+  the lock within 3 %, RTF >= 0.97). Skipped with the reason without the right to SCHED_FIFO;
+- with --max-bag-duration S, realtime once more with the recorder splitting the bag every S s
+  (a bag directory, issue 23): the graph's health and the recorder's CPU with splitting on.
 
 Prints per run: the host's steal during it (/proc/stat, the hypervisor's), CPU of every process
 (sampled from /proc over the middle third of the run) and their total in cores, the real-time
@@ -23,7 +25,7 @@ a table of every run. Asserts nothing.
 
     python bench/bench_graph.py [--duration 60] [--lockstep-duration 20] [--lockstep-runs 2]
         [--emulated-runs 1] [--steal 10] [--steal-runs 1] [--steal-duration 30]
-        [--only realtime,lockstep,emulated,steal] [--json FILE]
+        [--only realtime,lockstep,emulated,steal] [--max-bag-duration S] [--json FILE]
 """
 
 from __future__ import annotations
@@ -192,13 +194,13 @@ def run_stack(
     bag = pathlib.Path(summary.get('bag') or workdir / f'{name}.mcap')
     out['overshoot'], out['brake_stamps'] = trigger_figures(bag)
     out['lock'] = lock_figures(bag)
-    out['cycle_rate'] = cycle_rate(bag) if bag.is_file() else None
+    out['cycle_rate'] = cycle_rate(bag) if bag.exists() else None
     return out
 
 
 def lock_figures(bag: pathlib.Path):
     """(min, max) of the impulse at the lock / the limit - 1 (sim truth, after two hops)."""
-    if not bag.is_file():
+    if not bag.exists():  # a file, or a bag directory (a split recording)
         return None
     limit = run_impulse_limit(bag)
     locks = faults.lock_impulses(bag)[2:]
@@ -228,7 +230,7 @@ def trigger_figures(bag: pathlib.Path):
         return None, []
     import numpy as np
 
-    if not bag.is_file():
+    if not bag.exists():  # a file, or a bag directory (a split recording)
         return None, []
     impulses, stamps, limit = [], [], None
     with AnyReader([bag]) as reader:
@@ -248,7 +250,9 @@ def run_impulse_limit(bag: pathlib.Path) -> float | None:
     """brake_trigger's impulse_limit from the bag's robbit metadata (the run's parameter file)."""
     from mcap.reader import make_reader
 
-    with open(bag, 'rb') as handle:
+    from robbit_bag.layout import bag_files
+
+    with open(bag_files(bag)[0], 'rb') as handle:
         for record in make_reader(handle).iter_metadata():
             if record.name == 'robbit':
                 params = json.loads(record.metadata.get('parameters', '{}'))
@@ -367,6 +371,13 @@ def main(argv=None) -> int:
     parser.add_argument('--only', default=','.join(RUN_KINDS), help='runs to do (all)')
     parser.add_argument('--no-emulated', action='store_true')
     parser.add_argument('--no-lockstep', action='store_true')
+    parser.add_argument(
+        '--max-bag-duration',
+        type=float,
+        default=0.0,
+        metavar='S',
+        help='also run realtime with the recorder splitting every S s (issue 23)',
+    )
     parser.add_argument('--json', type=pathlib.Path)
     args = parser.parse_args(argv)
     kinds = set(args.only.split(','))
@@ -381,6 +392,10 @@ def main(argv=None) -> int:
         if 'realtime' in kinds:
             results.append(run_stack('realtime sim', [], args.duration, work))
             print_run(results[-1])
+            if args.max_bag_duration > 0:
+                split = ['--max-bag-duration', f'{args.max_bag_duration:g}']
+                results.append(run_stack('realtime sim split', split, args.duration, work))
+                print_run(results[-1])
         if 'lockstep' in kinds:
             runs = []
             for index in range(args.lockstep_runs):

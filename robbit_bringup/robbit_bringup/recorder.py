@@ -51,6 +51,7 @@ import importlib.metadata
 import json
 import os
 import pathlib
+import re
 import subprocess
 import sys
 import time
@@ -70,8 +71,12 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
+from std_srvs.srv import Trigger
 import yaml
 
+from robbit_bag.layout import split_directory
+from robbit_bag.split_writer import SnapshotCache, SplitBagWriter
 from robbit_bag.writer import (
     COMPRESSIONS,
     McapBagWriter,
@@ -243,6 +248,72 @@ RECORDER_PARAMETERS = (
         10.0,
         True,
     ),
+    # rosbag2's recorder options (ros2 bag record --max-bag-size, ...), with their names
+    ParamSpec(
+        'max_bag_size',
+        0,
+        'bytes',
+        'split: start the next file of the bag directory once a file has this many bytes '
+        '(checked at each flush); 0: no limit',
+        0,
+        2**62,
+        True,
+    ),
+    ParamSpec(
+        'max_bag_duration',
+        0.0,
+        's',
+        'split: start the next file before a message this long (log time) after the '
+        "file's first; 0: no limit",
+        0.0,
+        1e9,
+        True,
+    ),
+    ParamSpec(
+        'snapshot_mode',
+        False,
+        '',
+        'keep the last messages in memory (max_cache_size, max_cache_duration) and write them '
+        'only on ~/snapshot, one file per snapshot',
+        read_only=True,
+    ),
+    ParamSpec(
+        'max_cache_size',
+        100 * 1024 * 1024,
+        'bytes',
+        'snapshot mode: the most message payload kept; 0: no byte limit',
+        0,
+        2**62,
+        True,
+    ),
+    ParamSpec(
+        'max_cache_duration',
+        0.0,
+        's',
+        'snapshot mode: keep the messages of the last this many s (header stamp); 0: no limit',
+        0.0,
+        1e6,
+        True,
+    ),
+    ParamSpec('start_paused', False, '', 'start paused (~/resume starts writing)', read_only=True),
+    ParamSpec(
+        'regex',
+        '',
+        '',
+        "also record every topic whose name matches this (re.search); given without 'topics', "
+        'it alone chooses',
+        read_only=True,
+    ),
+    ParamSpec(
+        'exclude_regex', '', '', 'never record a topic whose name matches this', read_only=True
+    ),
+    ParamSpec(
+        'exclude_topics',
+        [''],
+        '',
+        "never record these topics (relative names resolve in the namespace; '' is none)",
+        read_only=True,
+    ),
 )
 # The last words of the drivers as they stop (zero current, brake released): on these topics.
 LAST_WORDS = ('motor/torque_setpoint', 'hw/motor/command', 'brake/command', 'hw/servo/command')
@@ -262,11 +333,27 @@ class Recorder(RobbitNode):
         self.poll_period = values['poll_period']
         self.stop_grace = values['stop_grace']
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._clock_set_ns = None  # the node clock's sim time, set by take_all
+        self._owns_clock = self.sim_time and self._own_the_clock()
         self.check_overrides()  # before the file exists: a failed start leaves no bag
         self.bag = self._open_bag(values)
 
         self.record_all = ALL_TOPICS in topics
-        self.wanted = {self.resolve_topic_name(t) for t in topics if t != ALL_TOPICS}
+        self.include = re.compile(values['regex']) if values['regex'] else None
+        self.exclude = re.compile(values['exclude_regex']) if values['exclude_regex'] else None
+        if self.include is not None and 'topics' not in self._parameter_overrides:
+            topics = []  # the regex alone chooses (rosbag2: -e without --topics)
+        self.excluded = {self.resolve_topic_name(t) for t in values['exclude_topics'] if t}
+        self.wanted = {
+            name
+            for name in (self.resolve_topic_name(t) for t in topics if t and t != ALL_TOPICS)
+            if self._allowed(name)
+        }
+        self.paused = bool(values['start_paused'])
+        self.paused_messages = 0  # taken while paused: not written (not lost)
+        self.pause_log: list[tuple[str, int | None]] = []  # (pause/resume, log time)
+        self.splits = 0
+        self.snapshots = 0
         self.records: dict[str, dict] = {}  # topic -> subscription, type, QoS, definition
         self.skipped: set[str] = set()
         self.clock_ns: int | None = None
@@ -289,10 +376,29 @@ class Recorder(RobbitNode):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.discovery_period, self.discover, clock=steady)
         self.create_timer(self.flush_period, self.bag.flush, clock=steady)
+        for name, callback in (
+            ('~/pause', self._on_pause),
+            ('~/resume', self._on_resume),
+            ('~/is_paused', self._on_is_paused),
+            ('~/split_bagfile', self._on_split),
+            ('~/snapshot', self._on_snapshot),
+        ):
+            self.create_service(Trigger, name, callback)
+        chosen = ['every topic'] if self.record_all else sorted(self.wanted)
+        if self.include is not None:
+            chosen.append(f'topics matching {self.include.pattern!r}')
         self.get_logger().info(
             f'recording to {self.bag.path} ({values["compression"]}, flush every '
-            f'{self.flush_period} s, {"sim" if self.sim_time else "system"} time): '
-            + ('every topic' if self.record_all else ', '.join(sorted(self.wanted)))
+            f'{self.flush_period} s, {"sim" if self.sim_time else "system"} time'
+            + (f', {self._layout}' if self._layout else '')
+            + (', paused' if self.paused else '')
+            + '): '
+            + ', '.join(chosen)
+            + (
+                f'; never {self.exclude.pattern!r}, ' + ', '.join(sorted(self.excluded))
+                if self.exclude is not None or self.excluded
+                else ''
+            )
         )
         self.subscribe_expected()
         self.discover()
@@ -301,6 +407,31 @@ class Recorder(RobbitNode):
 
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.add_values(self.counters)
+        self.diagnostics.add_values(self._rosbag2_values)
+        self.diagnostics.set_status(self._report_status)
+
+    def _rosbag2_values(self) -> dict:
+        """Its rosbag2 features in the report: pause, splits, snapshots, where it writes."""
+        values = {
+            'paused': 'yes' if self.paused else 'no',
+            'paused messages': self.paused_messages,
+            'bag': str(self.bag.path),
+        }
+        if isinstance(self.bag, SplitBagWriter):
+            values['file'] = self.bag.current_path.name
+            values['splits'] = len(self.bag.files)
+        if self.cache is not None:
+            values['snapshots'] = self.snapshots
+            values['cached messages'] = len(self.cache)
+        return values
+
+    def _report_status(self):
+        from robbit_common.diagnostics import OK, WARN
+
+        lost = sum(self.losses().values())
+        if lost or self.write_errors:
+            return WARN, f'lost {lost} messages, {self.write_errors} not written'
+        return OK, 'paused' if self.paused else 'recording'
 
     def counters(self) -> dict:
         """The recorder's report: messages received, written and lost, per topic."""
@@ -320,14 +451,50 @@ class Recorder(RobbitNode):
         output, compression = values['output'], values['compression']
         parameters, source = load_run_parameters(values['run_parameters'])
         version = project_version()
-        bag = McapBagWriter(
-            output,
-            compression=compression,
-            fsync=values['fsync'],
-            overwrite=values['overwrite'],
-            library=f'robbit_recorder/{version["project_version"]} (mcap-python '
-            f'{importlib.metadata.version("mcap")})',
+        library = (
+            f'robbit_recorder/{version["project_version"]} (mcap-python '
+            f'{importlib.metadata.version("mcap")})'
         )
+        self.cache = None
+        self._layout = ''
+        split = values['max_bag_size'] or values['max_bag_duration'] or values['snapshot_mode']
+        if split or pathlib.Path(output).suffix != '.mcap':
+            # a rosbag2 bag directory: <dir>/metadata.yaml + <dir>/<dir>_N.mcap
+            bag = SplitBagWriter(
+                split_directory(output),
+                max_bag_size=values['max_bag_size'],
+                max_bag_duration=values['max_bag_duration'],
+                compression=compression,
+                fsync=values['fsync'],
+                overwrite=values['overwrite'],
+                library=library,
+            )
+            limits = [
+                f'{values["max_bag_size"]} bytes' if values['max_bag_size'] else '',
+                f'{values["max_bag_duration"]:g} s' if values['max_bag_duration'] else '',
+            ]
+            self._layout = 'bag directory' + (
+                ', split every ' + ' or '.join(x for x in limits if x) if any(limits) else ''
+            )
+            if values['snapshot_mode']:
+                self.cache = SnapshotCache(values['max_cache_size'], values['max_cache_duration'])
+                self._layout += (
+                    f', snapshot mode (cache {values["max_cache_size"]} bytes'
+                    + (
+                        f', {values["max_cache_duration"]:g} s'
+                        if values['max_cache_duration']
+                        else ''
+                    )
+                    + ')'
+                )
+        else:
+            bag = McapBagWriter(
+                output,
+                compression=compression,
+                fsync=values['fsync'],
+                overwrite=values['overwrite'],
+                library=library,
+            )
         recorder_params = {
             'output': output,
             'topics': list(values['topics']),
@@ -337,7 +504,20 @@ class Recorder(RobbitNode):
             'poll_period': self.poll_period,
             'use_sim_time': self.sim_time,
             'namespace': self.get_namespace(),
+            **{
+                k: values[k]
+                for k in (
+                    'max_bag_size',
+                    'max_bag_duration',
+                    'snapshot_mode',
+                    'max_cache_size',
+                    'max_cache_duration',
+                )
+            },
         }
+        record = (
+            {'every_file': True} if isinstance(bag, SplitBagWriter) else {}
+        )  # each file of a directory describes the run
         bag.add_metadata(
             'robbit',
             {
@@ -349,6 +529,7 @@ class Recorder(RobbitNode):
                 'parameters_source': source,
                 'recorder': json.dumps(recorder_params, sort_keys=True),
             },
+            **record,
         )
         bag.flush()
         return bag
@@ -362,7 +543,121 @@ class Recorder(RobbitNode):
                 )
             if param.name == 'output' and not str(param.value).strip():
                 return SetParametersResult(successful=False, reason='output must be a path')
+            if param.name in ('regex', 'exclude_regex') and param.value:
+                try:
+                    re.compile(param.value)
+                except re.error as error:
+                    return SetParametersResult(
+                        successful=False, reason=f'{param.name} {param.value!r}: {error}'
+                    )
+        names = {p.name: p.value for p in params}
+        if names.get('snapshot_mode') and not (
+            self._value_of('max_cache_size', names) or self._value_of('max_cache_duration', names)
+        ):
+            return SetParametersResult(
+                successful=False,
+                reason='snapshot_mode needs max_cache_size or max_cache_duration > 0',
+            )
         return SetParametersResult(successful=True)
+
+    def _own_the_clock(self) -> bool:
+        """Keep rclpy's TimeSource /clock subscription out of the executor: it dispatched it,
+        one pass (~0.3-1 ms of CPU here) per /clock message, the largest share of the
+        recorder's CPU at 1 kHz. The recorder takes /clock itself anyway (take_all) and sets
+        the node clock from it, so node.now() stays the sim time. The subscription stays (in a
+        group no executor runs): destroying it raced the stack's count of /clock subscribers,
+        for which the sim waits. False when this rclpy has no such subscription (then
+        TimeSource keeps the clock)."""
+        source = getattr(self, '_time_source', None)
+        subscription = getattr(source, '_clock_sub', None)
+        if subscription is None:
+            return False
+        subscription.callback_group = PolledGroup()
+        return True
+
+    def _value_of(self, name: str, changes: dict):
+        """A parameter's value in a change set, else its override, else its default."""
+        if name in changes:
+            return changes[name]
+        override = getattr(self, '_parameter_overrides', {}).get(name)
+        if override is not None:
+            return override.value
+        return next(spec.default for spec in RECORDER_PARAMETERS if spec.name == name)
+
+    def _allowed(self, name: str) -> bool:
+        """Not excluded by exclude_topics or exclude_regex."""
+        return name not in self.excluded and not (
+            self.exclude is not None and self.exclude.search(name)
+        )
+
+    def _selected(self, name: str) -> bool:
+        """Whether a discovered topic is recorded (topics, '*', regex; minus the exclusions)."""
+        if name in self.wanted:
+            return True
+        if not self._allowed(name) or name in _NEVER_RECORDED:
+            return False
+        return self.record_all or (self.include is not None and bool(self.include.search(name)))
+
+    # -- services -----------------------------------------------------------------------------
+
+    def _now_ns(self) -> int | None:
+        """The recorder's log time now: the sim clock it follows, else system time."""
+        return self.clock_ns if self.sim_time else time.time_ns()
+
+    def _on_pause(self, request, response):
+        self.take_all()  # what arrived before the call is written
+        if not self.paused:
+            self.paused = True
+            self.pause_log.append(('pause', self._now_ns()))
+        response.success = True
+        response.message = f'paused at log time {_seconds(self._now_ns())}'
+        self.get_logger().info(f'~/pause: {response.message}')
+        return response
+
+    def _on_resume(self, request, response):
+        self.take_all()  # what arrived during the pause is left out
+        if self.paused:
+            self.paused = False
+            self.pause_log.append(('resume', self._now_ns()))
+        response.success = True
+        response.message = f'recording from log time {_seconds(self._now_ns())}'
+        self.get_logger().info(f'~/resume: {response.message}')
+        return response
+
+    def _on_is_paused(self, request, response):
+        response.success = self.paused  # rosbag2's IsPaused.paused
+        response.message = 'paused' if self.paused else 'recording'
+        return response
+
+    def _on_split(self, request, response):
+        if not isinstance(self.bag, SplitBagWriter):
+            response.success = False
+            response.message = (
+                f'{self.bag.path} is one file: give output a directory name (no .mcap), '
+                'max_bag_size, max_bag_duration or snapshot_mode for a bag that splits'
+            )
+            return response
+        self.take_all()  # what has arrived goes into the file being closed
+        closed = self.bag.split()
+        self.splits += 1
+        response.success = True
+        response.message = f'closed {closed.name}; now writing {self.bag.current_path.name}'
+        self.get_logger().info(f'~/split_bagfile: {response.message}')
+        return response
+
+    def _on_snapshot(self, request, response):
+        if self.cache is None:
+            response.success = False
+            response.message = 'not in snapshot mode (snapshot_mode:=true)'
+            return response
+        self.take_all()
+        now = self._now_ns()
+        path, count = self.bag.snapshot(self.cache, now)
+        self.snapshots += 1
+        response.success = True
+        response.message = f'wrote {count} messages up to log time {_seconds(now)} to {path}'
+        self.get_logger().info(f'~/snapshot: {response.message}')
+        return response
 
     # -- discovery ----------------------------------------------------------------------------
 
@@ -376,7 +671,7 @@ class Recorder(RobbitNode):
         """
         for relative, (type_name, reliability, durability) in EXPECTED_TOPICS.items():
             name = self.resolve_topic_name(relative)
-            if name in self.wanted:
+            if name in self.wanted or (self.include is not None and self._selected(name)):
                 self._subscribe(name, type_name, reliability, durability)
 
     def discover(self) -> None:
@@ -384,7 +679,7 @@ class Recorder(RobbitNode):
         for name, types in self.get_topic_names_and_types():
             if name in self.skipped:
                 continue
-            if not (name in self.wanted or (self.record_all and name not in _NEVER_RECORDED)):
+            if not self._selected(name):
                 continue
             record = self.records.get(name)
             count = self.count_publishers(name)
@@ -586,6 +881,9 @@ class Recorder(RobbitNode):
             log_time = record['last_log_time']
         else:
             record['last_log_time'] = log_time
+        if self.paused:
+            self.paused_messages += 1
+            return
         publish_time = log_time if source is None else source
         if not 0 <= publish_time <= UINT64_MAX:
             self.unstampable += 1
@@ -596,7 +894,10 @@ class Recorder(RobbitNode):
             )
             publish_time = log_time
         try:
-            self.bag.write(name, data, log_time, publish_time, sequence & 0xFFFFFFFF)
+            if self.cache is None:
+                self.bag.write(name, data, log_time, publish_time, sequence & 0xFFFFFFFF)
+            else:
+                self.cache.add(name, bytes(data), log_time, publish_time, sequence & 0xFFFFFFFF)
         except Exception as error:  # a bad message must not end the recording
             self.write_errors += 1
             self.get_logger().error(
@@ -616,6 +917,11 @@ class Recorder(RobbitNode):
             for data, info in take_all(record['subscription'], TAKE_LIMIT, raw=True):
                 self._on_message(name, data, info, stamped, is_clock)
                 total += 1
+        if self._owns_clock and self.clock_ns is not None and self.clock_ns != self._clock_set_ns:
+            self._clock_set_ns = self.clock_ns
+            self.get_clock().set_ros_time_override(
+                Time(nanoseconds=self.clock_ns, clock_type=ClockType.ROS_TIME)
+            )
         return total
 
     def linger(self, executor) -> None:
@@ -661,10 +967,27 @@ class Recorder(RobbitNode):
             'lost_total': str(sum(losses.values())),
             'unstampable_messages': str(self.unstampable),
             'write_errors': str(self.write_errors),
+            'paused_messages': str(self.paused_messages),
+            'pauses': json.dumps(self.pause_log),
+            'splits': str(self.splits),
+            'snapshots': str(self.snapshots),
         }
         self.bag.add_metadata('robbit_recorder', health)
-        self.bag.close(custom_data={'recorder': 'robbit_bringup/recorder', **health})
+        custom = {'recorder': 'robbit_bringup/recorder', **health}
+        if isinstance(self.bag, SplitBagWriter):
+            if self.cache is not None and len(self.cache):
+                self.get_logger().info(
+                    f'snapshot mode: {len(self.cache)} messages in the cache were not asked for '
+                    '(no ~/snapshot since): not written'
+                )
+            self.bag.close(custom_data=custom, drop_empty_last=self.cache is not None)
+        else:
+            self.bag.close(custom_data=custom)
         return self.bag.counts()
+
+
+def _seconds(ns: int | None) -> str:
+    return 'unknown (no clock yet)' if ns is None else f'{ns * 1e-9:.6f} s'
 
 
 def main(args=None) -> int:
