@@ -44,7 +44,7 @@ import time
 from robbit_bringup.health import cpu_times, steal_percent
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / 'tests'))
-import robbit_faults as faults  # the steal hog and the lock impulses (tests/)
+import robbit_faults as faults  # the steal hog, the lock impulses, the limit (tests/)
 
 NS = '/robbit'
 # (stream, publishing node, [(receiving node, how it counts: 'received' or 'bag')])
@@ -202,7 +202,7 @@ def lock_figures(bag: pathlib.Path):
     """(min, max) of the impulse at the lock / the limit - 1 (sim truth, after two hops)."""
     if not bag.exists():  # a file, or a bag directory (a split recording)
         return None
-    limit = run_impulse_limit(bag)
+    limit = faults.impulse_limit(bag)
     locks = faults.lock_impulses(bag)[2:]
     if not limit or not locks:
         return None
@@ -239,26 +239,11 @@ def trigger_figures(bag: pathlib.Path):
             msg = reader.deserialize(raw, connection.msgtype)
             impulses.append(msg.impulse)
             stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
-    limit = run_impulse_limit(bag)
+    limit = faults.impulse_limit(bag)
     if not impulses or limit is None:
         return None, stamps
     over = np.asarray(impulses) / limit - 1.0
     return (float(np.median(over)), float(over.max())), stamps
-
-
-def run_impulse_limit(bag: pathlib.Path) -> float | None:
-    """brake_trigger's impulse_limit from the bag's robbit metadata (the run's parameter file)."""
-    from mcap.reader import make_reader
-
-    from robbit_bag.layout import bag_files
-
-    with open(bag_files(bag)[0], 'rb') as handle:
-        for record in make_reader(handle).iter_metadata():
-            if record.name == 'robbit':
-                params = json.loads(record.metadata.get('parameters', '{}'))
-                section = params.get('/robbit/brake_trigger', {}).get('ros__parameters', {})
-                return section.get('impulse_limit')
-    return None
 
 
 def _percent(value) -> str:

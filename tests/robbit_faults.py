@@ -426,10 +426,13 @@ def lock_impulses(bag: pathlib.Path, gain: float = LOCK_GAIN) -> list[float]:
 
 
 def impulse_limit(bag: pathlib.Path) -> float | None:
-    """brake_trigger's impulse_limit from the bag's robbit metadata (the run's parameters)."""
+    """brake_trigger's impulse_limit from the bag's robbit metadata (the run's parameters); a
+    bag directory (a split recording) has it in every file: the first is read."""
     from mcap.reader import make_reader
 
-    with open(bag, 'rb') as handle:
+    from robbit_bag.layout import bag_files
+
+    with open(bag_files(bag)[0], 'rb') as handle:
         for record in make_reader(handle).iter_metadata():
             if record.name == 'robbit':
                 params = json.loads(record.metadata.get('parameters', '{}'))
