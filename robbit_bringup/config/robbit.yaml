@@ -93,6 +93,7 @@
     frame_id: 'world'
     rate: 250.0                           # [Hz] [1, 2000]
     latency: 0.006                        # [s] [0, 1]
+    stamp: 'exposure'                     # (exposure | publication) pose stamps
     poll_period: 0.004                    # [s] [0, 0.1] wall time between sim/state takes
     frame_jitter: 0.0001                  # [s] [0, 0.01]
     position_noise_std: 0.0002            # [m] [0, 0.1]

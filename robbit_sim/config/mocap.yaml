@@ -7,6 +7,7 @@
     frame_id: 'world'
     rate: 250.0                           # [Hz] [1, 2000] read-only
     latency: 0.006                        # [s] [0, 1] read-only
+    stamp: 'exposure'                     # (exposure | publication) read-only
     poll_period: 0.004                    # [s] [0, 0.1] read-only
     frame_jitter: 0.0001                  # [s] [0, 0.01] read-only
     position_noise_std: 0.0002            # [m] [0, 0.1] read-only

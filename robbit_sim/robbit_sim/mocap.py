@@ -16,6 +16,7 @@ import numpy as np
 from .mocap_frames import planar_to_pose, quaternion_multiply, small_rotation_quaternion
 
 NS_PER_S = 1_000_000_000
+STAMPS = ('exposure', 'publication')
 
 
 @dataclass
@@ -45,9 +46,15 @@ class SimulatedMocap:
         dropout_mean_length: float = 20.0,
         single_frame_loss: float = 0.001,
         seed: int = 0,
+        stamp: str = 'exposure',
     ) -> None:
         if not rate > 0.0 or latency < 0.0 or frame_jitter < 0.0 or dropout_mean_length < 1.0:
             raise ValueError('need rate > 0, latency >= 0, frame_jitter >= 0, mean length >= 1')
+        if stamp not in STAMPS:
+            raise ValueError(f'stamp must be one of {STAMPS}, got {stamp!r}')
+        # 'publication': stamped when published, as a driver that stamps on receipt does; the
+        # pose then lags its stamp by the latency (what robbit-identify's mocap latency fits)
+        self.stamp_offset_ns = 0 if stamp == 'exposure' else round(latency * NS_PER_S)
         self.frame_ns = round(NS_PER_S / rate)
         if frame_jitter * NS_PER_S * 2 >= self.frame_ns:
             raise ValueError('frame_jitter must be below half a frame period')
@@ -122,4 +129,9 @@ class SimulatedMocap:
         position = tuple(float(p + n) for p, n in zip(position, noise_p))
         if self.angle_noise_std > 0.0:
             q = tuple(float(v) for v in quaternion_multiply(small_rotation_quaternion(noise_a), q))
-        self._pending.append((exposure_ns + self.latency_ns, MocapFrame(exposure_ns, position, q)))
+        self._pending.append(
+            (
+                exposure_ns + self.latency_ns,
+                MocapFrame(exposure_ns + self.stamp_offset_ns, position, q),
+            )
+        )

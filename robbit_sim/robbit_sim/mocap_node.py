@@ -86,6 +86,7 @@ class MocapNode(CountedPublishers, RobbitNode):
                 v['dropout_mean_length'],
                 v['single_frame_loss'],
                 v['seed'],
+                v['stamp'],
             )
             self.poll_period = v['poll_period']
             polled = self.poll_period > 0.0

@@ -394,6 +394,16 @@ MOCAP_SPECS = (
         True,
     ),
     ParamSpec(
+        'stamp',
+        'exposure',
+        '',
+        "what a pose's stamp is (backend sim): 'exposure' (the camera's exposure time, as "
+        "Motive reports it) or 'publication' (when it is published, latency later, as a driver "
+        'that stamps on receipt does: the pose then lags its stamp)',
+        read_only=True,
+        choices=('exposure', 'publication'),
+    ),
+    ParamSpec(
         'poll_period',
         0.004,
         's',

@@ -48,6 +48,18 @@ def test_noise_free_frames_sample_the_truth_at_exposure_time():
         assert phi == pytest.approx(math.remainder(ephi, 2 * math.pi), abs=1e-9)
 
 
+def test_publication_stamps_lag_the_pose_by_the_latency():
+    """stamp='publication' (a driver stamping on receipt): the same pose, stamped latency later."""
+    settings = dict(latency=0.006, frame_jitter=0.0, position_noise_std=0.0, angle_noise_std=0.0)
+    exposure = feed(lossless(**settings), 0.5, line)
+    published = feed(lossless(stamp='publication', **settings), 0.5, line)
+    assert len(published) == len(exposure) > 100
+    for e, p in zip(exposure, published, strict=True):
+        assert p.stamp_ns - e.stamp_ns == 6 * MS
+        assert p.position == e.position and p.orientation == e.orientation
+    with pytest.raises(ValueError, match='stamp must be one of'):
+        lossless(stamp='receipt')
+
 def test_frames_are_released_after_the_latency():
     model = lossless(latency=0.006, frame_jitter=0.0)
     released = {}
