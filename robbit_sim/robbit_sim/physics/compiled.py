@@ -189,7 +189,17 @@ def _step(s, P, torque, brake, ellipse):
 
     Returns (new state, Λ_n, Λ_t, locked, lock impulse, fallback used).
     """
-    h, inv_m, inv_IS, inv_I_locked, lock_share, th_gain, hg, mu = P[:8]
+    return _step_h(s, P, torque, brake, ellipse, P[0], P[6], 0)
+
+
+@numba.njit(inline='always', **_JIT)
+def _step_h(s, P, torque, brake, ellipse, h, hg, contact):
+    """`_step` over a step of h [s] (hg = h·g): the one time-stepper rule, also for the
+    pieces of a step that `shoot_segments` cuts at a lock or a touchdown instant. contact:
+    0 active when the gap is closed at the start (the sim's rule), 1 active, -1 inactive
+    (`shoot_segments` times a touchdown itself)."""
+    inv_m, inv_IS, inv_I_locked, lock_share, th_gain = P[1:6]
+    mu = P[7]
     servo, pitch, n_travel, a, R, I_R, A2, B2 = P[8:]
     x, y, phi, th, xd, yd, phid, thd, prev, plate, blocking, locked = s
 
@@ -231,7 +241,7 @@ def _step(s, P, torque, brake, ellipse):
         k_th = inv_IS
 
     sx, sy = _support(phi, a, R, A2, B2, ellipse)
-    active = y + sy <= 0.0
+    active = contact > 0 or (contact == 0 and y + sy <= 0.0)
     cn = yd_f + sx * phid_f
     ct = xd - sy * phid_f
     Gnn = inv_m + k_rot * (sx * sx)
@@ -475,23 +485,28 @@ RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 
 
 @numba.njit(inline='always', **_JIT)
+def _current_loop(target, current, tau, slew, max_rpm, gear, theta_dot, dt):
+    """Epos2Model's current loop over dt [s]: the new motor current [mA] from the setpoint
+    `target` [mA] (speed limit max_rpm, first-order lag tau [s], slew [mA/s]; <= 0: none)."""
+    if max_rpm > 0.0:
+        rpm = theta_dot * gear * RPM_PER_RAD_S
+        if abs(rpm) > max_rpm and target * rpm > 0.0:
+            target = 0.0
+    change = (target - current) * -math.expm1(-dt / tau) if tau > 0.0 else target - current
+    if slew > 0.0:
+        max_change = slew * dt
+        change = min(max(change, -max_change), max_change)
+    return current + change
+
+
+@numba.njit(inline='always', **_JIT)
 def _epos2_update(dev, dp, ints, dt, dt_ns, theta, theta_dot):
     """Epos2Model.update: current loop, sample latch; returns the flywheel torque [N·m]."""
     target = dev[D_SETPOINT] if dev[D_ENABLED] != 0.0 else 0.0
     gear = dp[E_GEAR]
-    if dp[E_MAX_RPM] > 0.0:
-        rpm = theta_dot * gear * RPM_PER_RAD_S
-        if abs(rpm) > dp[E_MAX_RPM] and target * rpm > 0.0:
-            target = 0.0
-    tau = dp[E_TAU]
-    if tau > 0.0:
-        change = (target - dev[D_CURRENT]) * -math.expm1(-dt / tau)
-    else:
-        change = target - dev[D_CURRENT]
-    if dp[E_SLEW] > 0.0:
-        max_change = dp[E_SLEW] * dt
-        change = min(max(change, -max_change), max_change)
-    dev[D_CURRENT] += change
+    dev[D_CURRENT] = _current_loop(
+        target, dev[D_CURRENT], dp[E_TAU], dp[E_SLEW], dp[E_MAX_RPM], gear, theta_dot, dt
+    )
     ints[I_TIME_NS] += dt_ns
     period_ns = np.int64(dp[E_SAMPLE_PERIOD_NS])
     cpr = np.int64(dp[E_CPR])
@@ -633,3 +648,252 @@ def _hardware_period(S, pp, dev, dp, ints, steps, ellipse):
         _epos2_update(dev, dp, ints, 1e-9, np.int64(1), s[3], s[7])
     _snapshot(S, pp, dev, ln > 0.0)
     return fallbacks
+
+
+# -- system identification: recorded hops re-simulated from their initial states ---------------
+
+# device parameters of `shoot_segments` (one column per parameter set)
+(
+    G_TORQUE_PER_MA,  # flywheel torque per mA of motor current [N·m/mA]: k_T · gear / 1000
+    G_TAU,  # current-loop time constant [s] (0: none)
+    G_SLEW,  # current slew limit [mA/s] (<= 0: none)
+    G_MAX_RPM,  # motor speed limit [rpm] (<= 0: none)
+    G_GEAR,  # motor turns per flywheel turn (for the speed limit)
+) = range(5)
+N_SEGMENT_DEV = 5
+
+# per-robot diagnostics of `shoot_segments`
+OUT_FRICTION_DEMAND, OUT_SLIP_STEPS, OUT_FALLBACKS = range(3)
+N_SEGMENT_INFO = 3
+
+
+@numba.njit(**_JIT)
+def shoot_segments(
+    S,
+    pp_sets,
+    dev_sets,
+    pset,
+    seg,
+    latency,
+    lock_shift,
+    touch_delay,
+    r0,
+    r1,
+    steps_per_period,
+    seg_steps,
+    seg_current,
+    sp_off,
+    setpoint,
+    lock_off,
+    lock_t,
+    pose_off,
+    pose_t,
+    enc_off,
+    enc_step,
+    out_pose_off,
+    out_pose,
+    out_enc_off,
+    out_enc,
+    info,
+):
+    """Re-simulate recorded segments (one per robot) from their initial states (see _shoot)."""
+    if pp_sets[PP_SHAPE, 0] == SHAPE_ELLIPSE:
+        _shoot(
+            S, pp_sets, dev_sets, pset, seg, latency, lock_shift, touch_delay, r0, r1,
+            steps_per_period, seg_steps,
+            seg_current, sp_off, setpoint, lock_off, lock_t, pose_off, pose_t, enc_off,
+            enc_step, out_pose_off, out_pose, out_enc_off, out_enc, info, True,
+        )  # fmt: skip
+    else:
+        _shoot(
+            S, pp_sets, dev_sets, pset, seg, latency, lock_shift, touch_delay, r0, r1,
+            steps_per_period, seg_steps,
+            seg_current, sp_off, setpoint, lock_off, lock_t, pose_off, pose_t, enc_off,
+            enc_step, out_pose_off, out_pose, out_enc_off, out_enc, info, False,
+        )  # fmt: skip
+
+
+@numba.njit(inline='always', **_JIT)
+def _gap_closed_at(s, P, h, ellipse):
+    """When the gap closes, seen from the start of a free piece of h [s]: a time in [0, h)
+    (linear in the gap over the piece), a time <= 0 when it is closed already (back along
+    the closing speed), -inf when closed and not closing, inf when it stays open."""
+    a, R, A2, B2 = P[11], P[12], P[14], P[15]
+    g_over_h = P[6] / P[0]
+    sx0, sy0 = _support(s[PHI], a, R, A2, B2, ellipse)
+    g0 = s[Y] + sy0
+    if g0 <= 0.0:
+        closing = s[YD] + sx0 * s[PHID]  # the contact's normal speed
+        return -g0 / closing if closing < 0.0 else -math.inf
+    y1 = s[Y] + h * (s[YD] - h * g_over_h)
+    _sx1, sy1 = _support(s[PHI] + h * s[PHID], a, R, A2, B2, ellipse)
+    g1 = y1 + sy1
+    if g1 > 0.0:
+        return math.inf
+    return h * g0 / (g0 - g1)
+
+
+@numba.njit(inline='always', **_JIT)
+def _shoot(
+    S, pp_sets, dev_sets, pset, seg, latency, lock_shift, touch_delay, r0, r1,
+    steps_per_period, seg_steps, seg_current, sp_off, setpoint, lock_off, lock_t, pose_off,
+    pose_t, enc_off, enc_step, out_pose_off, out_pose, out_enc_off, out_enc, info, ellipse,
+):  # fmt: skip
+    """Robots r0..r1-1 of S each re-run one recorded segment: the multiple-shooting model of
+    robbit_analysis.identify, the sim's own physics (`_step_h`) and EPOS2 current loop
+    (`_current_loop`) driven by what the robot recorded instead of by the controller.
+
+    Robot r runs segment seg[r] with physics parameters pp_sets[:, pset[r]] (`physics_vector`
+    columns) and device parameters dev_sets[:, pset[r]] (G_* rows), from its state S[:, r]
+    and the motor current seg_current[k] [mA] at the segment's start (t = 0):
+    - the current follows setpoint[sp_off[k] + p] [mA] in period p (steps_per_period steps);
+    - the flywheel locks at each lock_t[lock_off[k]:lock_off[k+1]] + lock_shift[r] [s] (the
+      ideal brake);
+    - out_pose[:, out_pose_off[r] + i] = (x, y, φ) at pose_t[pose_off[k] + i] − latency[r]
+      (pose times sorted; positions linear within a step, as the stepper moves them; before
+      t = 0 extrapolated with the initial velocity);
+    - out_enc[out_enc_off[r] + i] = θ at the start of step enc_step[enc_off[k] + i], where the
+      EPOS2 model latches the encoder.
+
+    The sim acts on events at the start of a step: it locks the flywheel for the whole step
+    the plate closes in, and a contact found closed at a step's start acts from it, 0-1 steps
+    after the gap closed (½ step on average). A least-squares fit needs a trajectory that
+    moves smoothly with the lock instant and the state, so here a step is cut into pieces at
+    the events: the flywheel is held for one step's length from the lock instant, and a
+    contact acts from a delay after its gap closed (found within a free piece, or back along
+    the closing speed when a piece starts closed) until it lets go: touch_delay[r] for the
+    segment's first touchdown (the fit's own parameter, in [0, dt]: where in its step the
+    sim's touchdown fell), half a step for any later one. A touchdown moved by a whole 0.2 ms
+    step would change the pose residuals by more than the mocap noise.
+
+    info[:, r]: largest |Λ_t|/Λ_n of the contact pieces (the friction the motion needed),
+    pieces that slid (|Λ_t| = μ Λ_n), solver fallbacks. S[:, r] ends as the final state.
+    """
+    for r in range(r0, r1):
+        k = seg[r]
+        col = pset[r]
+        P = _params(pp_sets[:, col])
+        h = P[0]
+        mu = P[7]
+        g_over_h = P[6] / h
+        torque_per_ma = dev_sets[G_TORQUE_PER_MA, col]
+        tau = dev_sets[G_TAU, col]
+        slew = dev_sets[G_SLEW, col]
+        max_rpm = dev_sets[G_MAX_RPM, col]
+        gear = dev_sets[G_GEAR, col]
+        lat = latency[r]
+        s = _load(S, r)
+        current = seg_current[k]
+        p_i, p_end = pose_off[k], pose_off[k + 1]
+        o = out_pose_off[r]
+        # poses before the segment's start: back along the initial velocity
+        while p_i < p_end and pose_t[p_i] - lat <= 0.0:
+            dt_back = pose_t[p_i] - lat
+            out_pose[0, o] = s[X] + dt_back * s[XD]
+            out_pose[1, o] = s[Y] + dt_back * s[YD]
+            out_pose[2, o] = s[PHI] + dt_back * s[PHID]
+            p_i += 1
+            o += 1
+        e_i, e_end = enc_off[k], enc_off[k + 1]
+        oe = out_enc_off[r]
+        l_i, l_end = lock_off[k], lock_off[k + 1]
+        shift = lock_shift[r]
+        lock_at = lock_t[l_i] + shift if l_i < l_end else math.inf
+        held_until = -math.inf  # the flywheel is held locked until then [s]
+        contact_at = math.inf  # a closed gap starts acting then [s]
+        delay = touch_delay[r]  # of the first touchdown from the air
+        demand = 0.0
+        slips = 0
+        fallbacks = 0
+        sp_base = sp_off[k]
+        for j in range(seg_steps[k]):
+            while e_i < e_end and enc_step[e_i] == j:
+                out_enc[oe] = s[TH]
+                e_i += 1
+                oe += 1
+            t0 = j * h
+            t1 = t0 + h
+            current = _current_loop(
+                setpoint[sp_base + j // steps_per_period],
+                current,
+                tau,
+                slew,
+                max_rpm,
+                gear,
+                s[THD],
+                h,
+            )
+            torque = current * torque_per_ma
+            x0, y0, phi0 = s[X], s[Y], s[PHI]
+            t = t0
+            for _piece in range(8):
+                if t1 - t <= 1e-12:
+                    break
+                held = t < held_until
+                # the piece ends at the next event of this step
+                end = t1
+                if lock_at < end:
+                    end = max(lock_at, t)
+                if held and held_until < end:
+                    end = held_until
+                if contact_at > t and contact_at < end:
+                    end = contact_at
+                if not held and lock_at <= t:  # the lock instant: hold from here
+                    held_until = lock_at + h
+                    l_i += 1
+                    lock_at = lock_t[l_i] + shift if l_i < l_end else math.inf
+                    continue
+                piece = end - t
+                if contact_at == math.inf:
+                    closes = _gap_closed_at(s, P, piece, ellipse)
+                    if closes < math.inf:
+                        if closes >= 0.0:  # from the air: a touchdown
+                            contact_at = t + closes + delay
+                            delay = 0.5 * h
+                        else:
+                            contact_at = t + closes + 0.5 * h
+                if contact_at > t:
+                    contact = -1  # the gap closed less than half a step ago (or is open)
+                    if contact_at < end:
+                        end = contact_at
+                        piece = end - t
+                else:
+                    contact = 1
+                if held:
+                    s = (s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], 0.0, s[9], s[10], s[11])
+                s, ln, lt, _lk, _li, fb = _step_h(
+                    s, P, torque, held, ellipse, piece, piece * g_over_h, contact
+                )
+                fallbacks += fb
+                t = end
+                if ln > 0.0:
+                    ratio = abs(lt) / ln
+                    demand = max(demand, ratio)
+                    if ratio >= mu * (1.0 - 1e-9):
+                        slips += 1
+                elif contact > 0:
+                    contact_at = math.inf  # the contact let go (take-off)
+            while p_i < p_end and pose_t[p_i] - lat <= t1:
+                w = (pose_t[p_i] - lat - t0) / h
+                out_pose[0, o] = x0 + w * (s[X] - x0)
+                out_pose[1, o] = y0 + w * (s[Y] - y0)
+                out_pose[2, o] = phi0 + w * (s[PHI] - phi0)
+                p_i += 1
+                o += 1
+        # poses past the end (a segment simulated too short): along the final velocity
+        t_end = seg_steps[k] * h
+        while p_i < p_end:
+            dt_on = pose_t[p_i] - lat - t_end
+            out_pose[0, o] = s[X] + dt_on * s[XD]
+            out_pose[1, o] = s[Y] + dt_on * s[YD]
+            out_pose[2, o] = s[PHI] + dt_on * s[PHID]
+            p_i += 1
+            o += 1
+        while e_i < e_end:
+            out_enc[oe] = s[TH]
+            e_i += 1
+            oe += 1
+        _store(S, r, s)
+        info[OUT_FRICTION_DEMAND, r] = demand
+        info[OUT_SLIP_STEPS, r] = slips
+        info[OUT_FALLBACKS, r] = fallbacks
