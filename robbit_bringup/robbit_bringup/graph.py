@@ -11,8 +11,12 @@ starts: `stack` waits for exactly these counts instead of sleeping.
 from __future__ import annotations
 
 from collections import Counter
+import contextlib
+import copy
 from dataclasses import dataclass
 import os
+
+import yaml
 
 from robbit_common import topics
 from robbit_common.ros_args import format_parameter
@@ -220,3 +224,27 @@ def ros_arguments(node: NodeSpec, params_file: str | None, overrides=()) -> list
     for key, value in (*node.parameters, *overrides):
         args += ['-p', f'{key}:={format_parameter(value)}']
     return args
+
+
+def effective_parameters(config: dict, nodes, overrides: dict) -> dict:
+    """The run's parameter file as the nodes get it: ``config`` (a parsed ``--params-file``)
+    with each node's per-run parameters and ``-p`` overrides applied (dotted names nested).
+
+    The recorder writes this into the bag (the ``robbit`` record), so a bag says what every
+    node ran with, pacing and ``-p`` values included; the analysis and the identification
+    read the robot and the timing from it."""
+    out = copy.deepcopy(config) if config else {}
+    for node in nodes:
+        key = f'{NAMESPACE}/{node.name}'
+        section = out.setdefault(key, {}).setdefault('ros__parameters', {})
+        section['use_sim_time'] = node.use_sim_time
+        for name, value in (*node.parameters, *overrides.get(node.name, ())):
+            if isinstance(value, str):
+                with contextlib.suppress(yaml.YAMLError):
+                    value = yaml.safe_load(value)
+            where = section
+            *parents, leaf = name.split('.')
+            for part in parents:
+                where = where.setdefault(part, {})
+            where[leaf] = value
+    return out

@@ -26,6 +26,7 @@ import sys
 import time
 
 from ament_index_python.packages import get_package_share_directory
+import yaml
 
 from robbit_bringup import graph
 from robbit_bringup.health import format_health, run_health
@@ -158,10 +159,17 @@ def _plan(args):
     if bag is not None:
         bag = pathlib.Path(bag)
         bag.parent.mkdir(parents=True, exist_ok=True)
+        # the bag records what the nodes ran with: the file plus pacing and -p overrides
+        effective = log_dir / 'parameters.yaml'
+        with open(config) as f:
+            base = yaml.safe_load(f) or {}
         overrides.setdefault('recorder', [])[:0] = [
             ('output', str(bag)),
-            ('run_parameters', str(pathlib.Path(config).resolve())),
+            ('run_parameters', str(effective.resolve())),
         ]
+        effective.write_text(
+            yaml.safe_dump(graph.effective_parameters(base, nodes, overrides), sort_keys=False)
+        )
 
     commands = {
         n.name: [

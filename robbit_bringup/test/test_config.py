@@ -56,3 +56,25 @@ def test_sim_defaults_are_the_robot_constants():
     assert want['servo.engage_pulse_us'] == robot.SERVO_ENGAGE_PULSE_US
     assert want['servo.release_pulse_us'] == robot.SERVO_RELEASE_PULSE_US
     assert want['servo.frame_period'] == robot.SERVO_FRAME_PERIOD
+
+
+def test_effective_parameters_apply_per_run_values_and_overrides():
+    """What the recorder stores as the run's parameters: the file, then the stack's per-run
+    values, then -p overrides (dotted names nested, strings parsed as YAML), file untouched."""
+    from robbit_bringup.graph import NodeSpec, effective_parameters
+
+    config = yaml.safe_load(CONFIG.read_text())
+    before = yaml.safe_dump(config)
+    sim = NodeSpec('sim_node', 'robbit_sim', 'sim_node', parameters=(('pacing', 'lockstep'),))
+    mocap = NodeSpec('mocap_node', 'robbit_sim', 'mocap_node')
+    overrides = {'sim_node': [('physics.body_inertia', '0.0034')], 'mocap_node': [('seed', 7)]}
+    out = effective_parameters(config, (sim, mocap), overrides)
+    sim_p = out['/robbit/sim_node']['ros__parameters']
+    assert sim_p['pacing'] == 'lockstep'
+    assert sim_p['physics']['body_inertia'] == 0.0034  # parsed, in its nested block
+    assert (
+        sim_p['physics']['eccentricity']
+        == config['/robbit/sim_node']['ros__parameters']['physics']['eccentricity']
+    )
+    assert out['/robbit/mocap_node']['ros__parameters']['seed'] == 7
+    assert yaml.safe_dump(config) == before
