@@ -136,14 +136,17 @@ def simulate_chunk(
     return_events=False,
     backend='numba',
     torque_reference='motor',
+    torque_gain=1.0,
 ):
     """Run one batch of controls from rest; returns a list of row dicts (SWEEP_COLUMNS).
 
     torque [N*m] on the side of torque_reference ('motor', the default: the flywheel gets
     gear_ratio * T, as robbit_control.motor converts it; or 'flywheel'), impulse_limit
-    [N*m*s]: equal-length 1-D arrays; duration, window [s]; robot: RobotParams field dict.
-    With return_events, also the brake (time, x, dzeta) lists per robot. backend 'numba'
-    (default) runs the whole chunk, physics and the MSI cycle, in one compiled call
+    [N*m*s]: equal-length 1-D arrays; duration, window [s]; robot: RobotParams field dict;
+    torque_gain: the drive's torque over the nominal one (an identified robot's
+    epos2.torque_constant over the default: docs/identification.md). With return_events,
+    also the brake (time, x, dzeta) lists per robot. backend 'numba' (default) runs the
+    whole chunk, physics and the MSI cycle, in one compiled call
     (robbit_sim.physics.compiled.msi_chunk); 'numpy' is the reference: the numpy Simulator
     stepped with robbit_control.msi.MsiCycle. Both give the same rows.
     """
@@ -154,7 +157,7 @@ def simulate_chunk(
     limit = np.ascontiguousarray(impulse_limit, dtype=float)
     steps = round(duration / params.dt)
     window_start = steps - round(min(window, duration) / params.dt)
-    flywheel_torque = torque * torque_scale(torque_reference, params.gear_ratio)
+    flywheel_torque = torque * torque_scale(torque_reference, params.gear_ratio) * torque_gain
     settings = (params, flywheel_torque, limit, hold_time, release_delay, steps, window_start)
     if backend == 'numba':
         events, x_start, x_end, airborne = _chunk_compiled(*settings)
@@ -344,6 +347,7 @@ def run_sweep(
     release_delay=0.05,
     backend='numba',
     torque_reference='motor',
+    torque_gain=1.0,
 ):
     """Simulate every control (paired 1-D arrays) and write DIR/sweep.csv; returns
     (rows, computed chunk indices). extra: dict of per-control columns carried along
@@ -364,6 +368,8 @@ def run_sweep(
         release_delay=float(release_delay),
         torque_reference=str(torque_reference),
     )
+    if torque_gain != 1.0:  # (chunks of earlier sweeps without it stay reusable)
+        settings['torque_gain'] = float(torque_gain)
     torque_scale(torque_reference, 1.0)  # reject a bad name before any chunk runs
     config = dict(
         settings, torque=torque.tolist(), impulse_limit=limit.tolist(), chunk_size=int(chunk_size)
@@ -583,6 +589,13 @@ def build_parser():
         help='robots per Simulator batch and per result chunk (default 64)',
     )
     parser.add_argument('--brake-model', choices=('ideal', 'servo'), default='ideal')
+    parser.add_argument(
+        '--config',
+        type=Path,
+        help="the robot of a parameter file's sim_node section (e.g. robbit-identify's "
+        'identified.yaml): its physics.* values and its torque constant as a torque gain; '
+        '--brake-model and --mass-model still apply',
+    )
     add_shape_argument(parser)
     add_mass_model_argument(parser)
     parser.add_argument(
@@ -601,6 +614,45 @@ def build_parser():
     parser.add_argument('--no-plot', action='store_true')
     parser.add_argument('--no-progress', action='store_true')
     return parser
+
+
+def config_robot(parser, path: Path) -> tuple[dict, float]:
+    """(RobotParams fields, torque gain) of a parameter file's sim_node section; parser.error
+    naming the problem."""
+    import yaml
+
+    from robbit_common import robot as constants
+    from robbit_sim.sim_params import SIM_SPECS, defaults, robot_params_from
+
+    try:
+        config = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as error:
+        parser.error(f'--config {path}: {error}')
+    node = (
+        config.get('/robbit/sim_node', config.get('sim_node'))
+        if isinstance(config, dict)
+        else None
+    )
+    section = node.get('ros__parameters') if isinstance(node, dict) else None
+    if not isinstance(section, dict):
+        parser.error(f'--config {path}: no /robbit/sim_node ros__parameters section')
+    values = defaults(SIM_SPECS)
+
+    def flatten(prefix, value):
+        if isinstance(value, dict):
+            for key, inner in value.items():
+                flatten(f'{prefix}{key}.', inner)
+        else:
+            values[prefix[:-1]] = value
+
+    flatten('', section)
+    try:
+        fields = robot_params_from(values).to_dict()
+    except ValueError as error:
+        parser.error(f'--config {path}: {error}')
+    for name in ('dt', 'brake_model', 'mass_model'):  # the sweep's own choices
+        fields.pop(name, None)
+    return fields, float(values['epos2.torque_constant']) / constants.TORQUE_CONSTANT
 
 
 def main(argv=None):
@@ -639,7 +691,10 @@ def main(argv=None):
             parser.error('torque and impulse limit must be > 0')
         tt, dd = np.meshgrid(t_values, d_values, indexing='ij')
         torque, limit = tt.ravel(), dd.ravel()
-    robot = {'brake_model': args.brake_model, 'mass_model': args.mass_model}
+    robot, torque_gain = {}, 1.0
+    if args.config is not None:
+        robot, torque_gain = config_robot(parser, args.config)
+    robot.update(brake_model=args.brake_model, mass_model=args.mass_model)
     if args.shape != 'disc':
         robot['shape'] = args.shape  # (the disc's chunk keys stay as they were)
     robot_or_error(parser, **robot)
@@ -661,6 +716,7 @@ def main(argv=None):
         extra=extra,
         backend=args.backend,
         torque_reference=args.torque_reference,
+        torque_gain=torque_gain,
     )
     wall = time.perf_counter() - start
     print(

@@ -256,3 +256,46 @@ def test_interrupted_sweep_resumes(tmp_path):
     fresh, _ = run(tmp_path / 'fresh')
     assert fresh == rows
     assert _read(out / 'sweep.csv') == rows
+
+
+def test_sweep_runs_the_robot_of_a_config_file(tmp_path, capsys):
+    """--config (robbit-identify's identified.yaml): the sim_node section's physics and its
+    torque constant as a gain, the same rows as that robot swept with the torque scaled."""
+    import yaml
+
+    from robbit_common import robot as constants
+
+    config = {
+        '/robbit/sim_node': {
+            'ros__parameters': {
+                'physics': {'eccentricity': 0.09, 'body_inertia': 0.0033},
+                'epos2': {'torque_constant': constants.TORQUE_CONSTANT * 1.25},
+            }
+        }
+    }
+    path = tmp_path / 'identified.yaml'
+    path.write_text(yaml.safe_dump(config))
+    argv = ['--impulse-limit', '0.059', '--duration', '2', '--window', '1', '--no-plot']
+    argv += ['--no-progress']
+    assert (
+        sweep.main(
+            ['--torque', '0.16', *argv, '--config', str(path), '--out', str(tmp_path / 'a')]
+        )
+        == 0
+    )
+    sweep.run_sweep(
+        np.array([0.16 * 1.25]), np.array([0.059]), 2.0, tmp_path / 'b', window=1.0,
+        robot={'eccentricity': 0.09, 'body_inertia': 0.0033}, progress=False,
+    )  # fmt: skip
+    rows = []
+    for out in ('a', 'b'):
+        with open(tmp_path / out / 'sweep.csv') as f:
+            rows.append([{k: v for k, v in r.items() if k != 'torque'} for r in csv.DictReader(f)])
+    assert len(rows[0]) == 1 and float(rows[0][0]['hop_frequency']) > 0
+    assert rows[0] == rows[1]
+    path.write_text('sim_node: [1, 2]')
+    with pytest.raises(SystemExit):
+        sweep.main(
+            ['--torque', '0.16', *argv, '--config', str(path), '--out', str(tmp_path / 'c')]
+        )
+    assert 'no /robbit/sim_node ros__parameters section' in capsys.readouterr().err

@@ -2,8 +2,9 @@
 
 ROS-free. Global parameters are sim_node's own (``physics.body_inertia``,
 ``epos2.torque_constant``, ...) plus ``mocap_node.latency`` (how late the pose stamps are behind
-the motion they show). Each segment has up to 9 local parameters: its initial state and the
-shift of its lock instant from the encoder's estimate. A segment that starts in flight has the
+the motion they show). Each segment has up to 10 local parameters: its initial state, the
+shift of its lock instant from the encoder's estimate and the delay of its touchdown within
+the physics step it falls in. A segment that starts in flight has the
 whole state (x, y, φ, ẋ, ẏ, φ̇, θ, θ̇); one that starts on the ground rolls without slipping,
 so its state is (x, φ, φ̇, θ, θ̇) and the depth of the contact below the rolling height (the
 sim's stance sinks a few µm per step), ẋ and ẏ following from the rolling (σ_y φ̇, −σ_x φ̇): a
@@ -12,8 +13,9 @@ phase of a fit uses the whole state everywhere (`Model.use_rolling`).
 
 One call of the compiled kernel (`robbit_sim.physics.compiled.shoot_segments`) runs every
 segment; the Jacobian's columns come from one more call on a batch in which every robot is one
-segment under one perturbation (central differences), nseg × (1 + 2 (9 + G)) robots, split over
-the cores by threads (the kernel releases the GIL).
+segment under one perturbation (forward differences), nseg × (1 + 10 + G) robots at most (a
+segment's unused locals are left out), split over the cores by threads (the kernel releases
+the GIL).
 
 Residuals of a segment: its poses' (x, y, φ) interleaved, then the encoder's θ at each sample,
 each divided by its channel's noise level (`Model.sigma`, re-estimated by the fit).
