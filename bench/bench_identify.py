@@ -131,9 +131,9 @@ def print_recovery(title: str, rows: list[dict]) -> None:
 def stack_draw(out: pathlib.Path, name: str, sim: dict, control: dict | None = None) -> dict:
     args = ['--pacing', 'lockstep']
     for key, value in sim.items():
-        args += ['-p', f'sim_node:{key}:={value!r}']
+        args += ['-p', f'sim_node:{key}:={float(value)!r}']
     for key, value in (control or {}).items():
-        args += ['-p', f'brake_trigger:{key}:={value!r}']
+        args += ['-p', f'brake_trigger:{key}:={float(value)!r}']
     return run_stack(out, name, 20.0, args, timeout=600)
 
 
@@ -230,6 +230,8 @@ def coverage(runs: int, workers: int, duration: float) -> dict:
     table: dict[str, dict] = {}
     for row in done:
         for r in row.get('rows', ()):
+            if r['name'] == TRAVEL:  # servo.speed_deg_per_s's interval again, in ms
+                continue
             t = table.setdefault(r['name'], {'cases': 0, 'held': 0, 'held_white': 0, 'white': 0})
             if r['ci95'] is None:
                 continue
