@@ -27,6 +27,7 @@ import sys
 import time
 
 from ament_index_python.packages import get_package_share_directory
+import yaml
 
 from robbit_bringup import graph
 from robbit_bringup.health import NodeHealth, cpu_times, format_health, run_health, steal_percent
@@ -371,11 +372,17 @@ def _plan(args):
                 )
         overrides.setdefault(node_name, [])[:0] = list(values.items())
     if bag is not None:
+        # the bag records what the nodes ran with: the file plus pacing and -p overrides
+        effective = log_dir / 'parameters.yaml'
         overrides.setdefault('recorder', [])[:0] = [
             ('output', str(bag)),
-            ('run_parameters', str(pathlib.Path(config).resolve())),
+            ('run_parameters', str(effective.resolve())),
             *recorder_overrides(args),
         ]
+        base = yaml.safe_load(config.read_text()) or {}
+        effective.write_text(
+            yaml.safe_dump(graph.effective_parameters(base, nodes, overrides), sort_keys=False)
+        )
     elif recorder_overrides(args):
         raise StackError('recorder options given with --no-record')
 
