@@ -36,7 +36,12 @@ def build_parser() -> argparse.ArgumentParser:
         'robot and plots. Uses what a robot records (mocap/pose, encoder, hw/motor/feedback, '
         'the commands), never sim/state.',
     )
-    parser.add_argument('bags', nargs='+', metavar='BAG', help='recorded runs (.mcap)')
+    parser.add_argument(
+        'bags',
+        nargs='+',
+        metavar='BAG',
+        help='recorded runs (.mcap files or rosbag2 bag directories)',
+    )
     parser.add_argument('--out', required=True, type=pathlib.Path, help='output directory')
     parser.add_argument('--fit', help=FIT_HELP)
     parser.add_argument(

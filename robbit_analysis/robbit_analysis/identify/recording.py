@@ -28,7 +28,8 @@ import pathlib
 
 import numpy as np
 
-from robbit_bag.reader import BagError, read_columns
+from robbit_bag.bag import read_columns
+from robbit_bag.reader import BagError
 from robbit_sim.mocap_frames import poses_to_planar
 
 POSE_FIELDS = (
