@@ -237,9 +237,9 @@ def covariance(model: Model, sol: Solution, fitted: list[str]) -> Covariance:
     H⁻¹ (Σ_c u_c u_cᵀ) H⁻¹ c/(c−1) with the hops as clusters, u_c the hop's score with its
     segments' states eliminated. Residuals within a hop are not independent (a touchdown or
     a lock a little off leaves its mark on the rest of the hop, and each hop's states are
-    estimated from its own noisy data), so the classic interval is too narrow; over closed-
-    loop runs with known truth it held the truth in ~60 % of cases, the robust one in ~90 %
-    (docs/identification.md, "Intervals")."""
+    estimated from its own noisy data), so the classic interval is too narrow. Neither is
+    wide enough yet: over 20 closed-loop runs with known truth the classic intervals held it
+    in 55 %, the robust ones in 66 % of cases (docs/identification.md, "Targets")."""
     n_local = int(model.local_mask.sum())
     dof = max(model.n_res - len(fitted) - n_local, 1)
     s2 = 2.0 * sol.cost / dof
