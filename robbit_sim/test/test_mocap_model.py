@@ -60,6 +60,7 @@ def test_publication_stamps_lag_the_pose_by_the_latency():
     with pytest.raises(ValueError, match='stamp must be one of'):
         lossless(stamp='receipt')
 
+
 def test_frames_are_released_after_the_latency():
     model = lossless(latency=0.006, frame_jitter=0.0)
     released = {}
