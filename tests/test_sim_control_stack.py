@@ -16,6 +16,7 @@ from std_srvs.srv import Trigger
 
 from robbit_common.testing import TestNode, resolve_executable
 from robbit_msgs.srv import StepSimulation
+from robbit_sim.sim_params import SIM_SPECS, defaults
 
 pytestmark = pytest.mark.ros
 
@@ -105,7 +106,10 @@ def test_a_5_s_pause_of_a_realtime_run_trips_nothing_and_the_run_goes_on(tmp_pat
     assert health['watchdog_trips'] == 0 and health['stale_encoder_trips'] == 0, health
     assert health.get('wall_watchdog_trips', 0) == 0, health
     assert summary['sim_time'] >= 6.0 and summary['hops'] >= 15  # the run went on
-    assert summary['wall_time'] >= 6.0 + 5.0
+    # the 5 s paused are in the run's wall time; the sim time may be ahead of the wall time
+    # by what the pacer caught up (a lag at the summary's start, at most realtime_max_lag)
+    max_lag = defaults(SIM_SPECS)['realtime_max_lag']
+    assert summary['wall_time'] >= summary['sim_time'] + 5.0 - max_lag, summary
     log = (tmp_path / 'run.logs' / 'sim_node.log').read_text()
     assert 'paused 1 time(s) for 5.' in log
     # the real-time factor it reports leaves the 5 s paused out: with the pause counted it is
