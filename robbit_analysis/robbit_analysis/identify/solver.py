@@ -109,6 +109,15 @@ class Solution:
     history: list
 
 
+def moved_globals(values: dict, dG: np.ndarray, fitted: list[str]) -> dict:
+    """``values`` with the fitted globals moved by the step ``dG``, kept inside their bounds."""
+    trial = dict(values)
+    for i, name in enumerate(fitted):
+        info = FITTABLE[name]
+        trial[name] = float(np.clip(values[name] + dG[i], info.low, info.high))
+    return trial
+
+
 def levenberg_marquardt(
     model: Model,
     values: dict,
@@ -133,10 +142,7 @@ def levenberg_marquardt(
         accepted = False
         for _ in range(12):
             dG, dL = step(normal, lam)
-            trial = dict(values)
-            for i, name in enumerate(fitted):
-                info = FITTABLE[name]
-                trial[name] = float(np.clip(values[name] + dG[i], info.low, info.high))
+            trial = moved_globals(values, dG, fitted)
             trial_local = model.clip_locals(local + dL)
             try:
                 r = model.residual(trial, trial_local)
@@ -194,10 +200,7 @@ def profiled(
         accepted = False
         for _ in range(8):
             dG, dL = step(normal, lam)
-            trial = dict(values)
-            for i, name in enumerate(fitted):
-                info = FITTABLE[name]
-                trial[name] = float(np.clip(values[name] + dG[i], info.low, info.high))
+            trial = moved_globals(values, dG, fitted)
             try:
                 inner = levenberg_marquardt(
                     model, trial, model.clip_locals(local + dL), [], max_iter=inner_iter
